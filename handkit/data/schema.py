@@ -1,0 +1,289 @@
+"""The one dataset format: manifest + samples / instances / bodies Parquet tables.
+
+Layout of a dataset folder::
+
+    DIR/manifest.json        format_version, dataset, splits, units, image_root, ...
+    DIR/samples.parquet      one row per image
+    DIR/instances.parquet    one row per hand
+    DIR/bodies.parquet       one row per person's upper body (optional)
+
+Images are referenced by a path relative to ``DIR / manifest["image_root"]`` (``"."`` when the
+images live inside DIR; an absolute source root for converted datasets). Fixed-shape arrays are
+stored flat, row-major, in fixed-size list columns; :data:`COLUMNS` records each logical shape.
+3D is in mm in the colour camera frame (x right, y down, z forward); 2D in px of the stored image,
+0-based with pixel centres at integer coordinates. Keypoints follow :mod:`handkit.skeleton`.
+
+Keypoint states: 0 not annotated, 1 annotated & occluded, 2 annotated & visible,
+3 annotated, visibility unknown.
+
+Writing is atomic: :func:`atomic_dataset_dir` yields a temporary sibling folder that is renamed
+onto the target only when the block succeeds.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from handkit.skeleton import NUM_HAND_JOINTS
+
+FORMAT_VERSION = "1.0"
+KEYPOINT_CONVENTION = "handkit21"
+TABLES = ("samples", "instances", "bodies")
+
+STATE_NOT_ANNOTATED = 0
+STATE_OCCLUDED = 1
+STATE_VISIBLE = 2
+STATE_UNKNOWN_VISIBILITY = 3
+
+SIDE_SOURCES = ("annotation", "dataset_constant", "mask_pixels", "visible_count", "synthetic", "body", "none")
+BBOX_SOURCES = ("annotation", "polygon_extent", "obb_extent", "keypoint_extent", "mask_extent", "synthetic")
+DEPTH_ENCODINGS = ("uint16_mm", "rhd_rg8_5m", "unknown")
+
+
+@dataclasses.dataclass(frozen=True)
+class Column:
+    """One column: arrow value type, logical per-row shape (None = scalar, -1 = variable), nullability."""
+
+    name: str
+    dtype: pa.DataType
+    shape: tuple[int, ...] | None = None
+    nullable: bool = True
+    doc: str = ""
+
+    @property
+    def arrow_type(self) -> pa.DataType:
+        if self.shape is None:
+            return self.dtype
+        if -1 in self.shape:
+            return pa.list_(self.dtype)
+        return pa.list_(self.dtype, int(np.prod(self.shape)))
+
+
+J = NUM_HAND_JOINTS
+COLUMNS: dict[str, tuple[Column, ...]] = {
+    "samples": (
+        Column("sample_id", pa.string(), nullable=False, doc="unique in the dataset"),
+        Column("dataset", pa.string(), nullable=False),
+        Column("split", pa.string(), nullable=False, doc="train / val / test or the official names"),
+        Column("sequence", pa.string(), doc="video, folder or subject"),
+        Column("frame_index", pa.int32()),
+        Column("image_path", pa.string(), nullable=False, doc="relative to image_root"),
+        Column("image_width", pa.int32(), nullable=False, doc="px"),
+        Column("image_height", pa.int32(), nullable=False, doc="px"),
+        Column("depth_path", pa.string()),
+        Column("depth_encoding", pa.string(), doc="one of DEPTH_ENCODINGS"),
+        Column("depth_width", pa.int32()),
+        Column("depth_height", pa.int32()),
+        Column("mask_path", pa.string()),
+        Column("K", pa.float64(), (3, 3), doc="intrinsics of the stored RGB image, px"),
+        Column("K_depth", pa.float64(), (3, 3), doc="depth camera intrinsics, px"),
+        Column("T_depth_to_color", pa.float64(), (4, 4), doc="extrinsic, translation in mm"),
+        Column("gesture", pa.string(), doc="image-level gesture label"),
+        Column("gesture_vocab", pa.string()),
+        Column("extra", pa.string(), doc="JSON object of dataset-specific leftovers"),
+    ),
+    "instances": (
+        Column("sample_id", pa.string(), nullable=False),
+        Column("instance_id", pa.int16(), nullable=False),
+        Column("hand_side", pa.string(), nullable=False, doc="left / right / unknown, the owner's anatomical side"),
+        Column("side_source", pa.string(), nullable=False, doc="one of SIDE_SOURCES"),
+        Column("owner", pa.string(), doc="self / other / person id"),
+        Column("bbox_xyxy", pa.float32(), (4,), nullable=False, doc="px, x0 y0 x1 y1"),
+        Column("bbox_source", pa.string(), nullable=False, doc="one of BBOX_SOURCES"),
+        Column("obb", pa.float32(), (4, 2), doc="rotated box corners (x, y) in source order"),
+        Column("polygon", pa.float32(), (-1, 2), doc="outline (x, y), px"),
+        Column("kp2d", pa.float32(), (J, 2), doc="px, canonical order"),
+        Column("kp2d_state", pa.uint8(), (J,), nullable=False),
+        Column("kp3d", pa.float32(), (J, 3), doc="mm, colour camera frame"),
+        Column("kp3d_state", pa.uint8(), (J,), nullable=False),
+        Column("kp3d_frame", pa.string(), doc="color_camera or root_relative_normalized"),
+        Column("mano", pa.float32(), (61,), doc="raw FreiHAND MANO parameters"),
+        Column("gesture", pa.string(), doc="per-hand gesture label when a frame holds several"),
+        Column("is_difficult", pa.bool_(), nullable=False, doc="excluded from AP (e.g. Oxford small hands)"),
+        Column("body_id", pa.int32(), doc="row of the bodies table"),
+    ),
+    "bodies": (
+        Column("body_id", pa.int32(), nullable=False),
+        Column("sample_id", pa.string(), nullable=False),
+        Column("format", pa.string(), nullable=False, doc="keypoint set, e.g. handkit_upper10"),
+        Column("kp2d", pa.float32(), (-1, 2), nullable=False, doc="px"),
+        Column("kp2d_state", pa.uint8(), (-1,), nullable=False),
+        Column("kp3d", pa.float32(), (-1, 3), doc="mm, colour camera frame"),
+    ),
+}
+
+
+def column(table: str, name: str) -> Column:
+    for col in COLUMNS[table]:
+        if col.name == name:
+            return col
+    raise KeyError(f"table {table!r} has no column {name!r}")
+
+
+def arrow_schema(table: str) -> pa.Schema:
+    meta = {b"handkit_format_version": FORMAT_VERSION.encode()}
+    return pa.schema([pa.field(c.name, c.arrow_type, nullable=c.nullable) for c in COLUMNS[table]], metadata=meta)
+
+
+def _default(col: Column) -> Any:
+    if col.name == "is_difficult":
+        return False
+    if col.name in ("kp2d_state", "kp3d_state"):
+        return np.zeros(J, np.uint8)
+    return None
+
+
+def _to_arrow_column(col: Column, values: Sequence[Any], where: str) -> pa.Array:
+    if col.shape is None:
+        return pa.array(values, type=col.arrow_type)
+    size = None if -1 in col.shape else int(np.prod(col.shape))
+    flat: list[Any] = []
+    for i, v in enumerate(values):
+        if v is None:
+            flat.append(None)
+            continue
+        a = np.asarray(v, dtype=col.dtype.to_pandas_dtype()).reshape(-1)
+        if size is not None and a.size != size:
+            raise ValueError(f"{where}: row {i} column {col.name!r} has {a.size} values, expected {size} (shape {col.shape})")
+        flat.append(a)
+    return pa.array(flat, type=col.arrow_type)
+
+
+def table_from_records(table: str, records: Sequence[dict[str, Any]]) -> pa.Table:
+    """Build an arrow table of ``table``'s schema from dicts (missing keys take their default)."""
+    cols = COLUMNS[table]
+    known = {c.name for c in cols}
+    for i, r in enumerate(records):
+        unknown = set(r) - known
+        if unknown:
+            raise ValueError(f"{table} record {i}: unknown columns {sorted(unknown)}")
+    arrays = [
+        _to_arrow_column(c, [r.get(c.name, _default(c)) for r in records], table) for c in cols
+    ]
+    return pa.Table.from_arrays(arrays, schema=arrow_schema(table))
+
+
+@contextlib.contextmanager
+def atomic_dataset_dir(out: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary folder beside ``out``; on success it replaces ``out`` in one rename."""
+    out = Path(out).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        out.rename(old)
+    tmp.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def make_manifest(dataset: str, samples: pa.Table, image_root: str = ".", **extra: Any) -> dict[str, Any]:
+    splits = pd.Series(samples.column("split").to_pylist()).value_counts().sort_index()
+    return {
+        "format_version": FORMAT_VERSION,
+        "dataset": dataset,
+        "image_root": image_root,
+        "splits": {str(k): int(v) for k, v in splits.items()},
+        "keypoint_convention": KEYPOINT_CONVENTION,
+        "units": {"xyz": "mm", "uv": "px"},
+        "pixel_origin": "0-based, pixel centres at integer coordinates",
+        **extra,
+    }
+
+
+def write_tables(
+    folder: str | os.PathLike,
+    manifest: dict[str, Any],
+    samples: pa.Table,
+    instances: pa.Table,
+    bodies: pa.Table | None = None,
+) -> None:
+    """Write manifest and tables into ``folder`` (normally the one from :func:`atomic_dataset_dir`)."""
+    folder = Path(folder)
+    pq.write_table(samples, folder / "samples.parquet")
+    pq.write_table(instances, folder / "instances.parquet")
+    if bodies is not None:
+        pq.write_table(bodies, folder / "bodies.parquet")
+    (folder / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True))
+
+
+@dataclasses.dataclass
+class HandDataset:
+    """A dataset folder read into memory: manifest dict and arrow tables."""
+
+    root: Path
+    manifest: dict[str, Any]
+    samples: pa.Table
+    instances: pa.Table
+    bodies: pa.Table | None
+
+    @property
+    def image_root(self) -> Path:
+        return (self.root / self.manifest.get("image_root", ".")).resolve()
+
+    def resolve(self, relpath: str) -> Path:
+        return self.image_root / relpath
+
+    def array(self, table: str, name: str, fill: float = np.nan) -> np.ndarray:
+        """Fixed-shape column -> (rows, *shape) numpy array; null rows are filled with ``fill``."""
+        return column_array(getattr(self, table), table, name, fill)
+
+
+def column_array(tab: pa.Table, table: str, name: str, fill: float = np.nan) -> np.ndarray:
+    col = column(table, name)
+    data = tab.column(name).combine_chunks()
+    if col.shape is None:
+        return data.to_numpy(zero_copy_only=False)
+    if -1 in col.shape:
+        raise ValueError(f"column {name!r} has variable length; read it with to_pylist()")
+    n = len(data)
+    size = int(np.prod(col.shape))
+    native = col.dtype.to_pandas_dtype()
+    out_dtype = np.float64 if col.nullable and np.isnan(fill) and not pa.types.is_floating(col.dtype) else native
+    out = np.full((n, size), fill if np.issubdtype(out_dtype, np.floating) else 0, dtype=out_dtype)
+    valid = ~np.asarray(data.is_null().to_numpy(zero_copy_only=False), bool)
+    if valid.any():
+        values = data.filter(pa.array(valid)).flatten().to_numpy(zero_copy_only=False)
+        out[valid] = values.reshape(-1, size)
+    return out.reshape(n, *col.shape)
+
+
+def read_dataset(root: str | os.PathLike) -> HandDataset:
+    """Read a dataset folder; raises ValueError naming the file when a part is missing or unreadable."""
+    root = Path(root)
+    man_path = root / "manifest.json"
+    if not man_path.is_file():
+        raise FileNotFoundError(f"{man_path}: no manifest.json; is {root} a handkit dataset?")
+    try:
+        manifest = json.loads(man_path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{man_path}: invalid JSON ({e})") from e
+    tables: dict[str, pa.Table | None] = {}
+    for name in TABLES:
+        path = root / f"{name}.parquet"
+        if not path.is_file():
+            if name == "bodies":
+                tables[name] = None
+                continue
+            raise FileNotFoundError(f"{path}: missing table {name!r}")
+        tables[name] = pq.read_table(path)
+    return HandDataset(root=root, manifest=manifest, **tables)  # type: ignore[arg-type]
