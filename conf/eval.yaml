@@ -1,0 +1,13 @@
+# handkit-eval ckpt_path=runs/.../checkpoints/last.ckpt [data=...] [split=test]
+# Rebuilds the run's model from its saved config (config.yaml beside the checkpoint's run dir)
+# unless model/task are given, evaluates one split and writes metrics.json in the output folder.
+defaults:
+  - paths: default
+  - hydra: default
+  - data: null           # a data config (e.g. data=synth_crops); default: the run's own data config
+  - _self_
+
+ckpt_path: ???
+split: test
+protocol: null           # evaluation protocol override (metric keys of the task); default: the run's
+seed: 0

@@ -1,0 +1,12 @@
+# @package _global_
+# 3DHandPoseNet ablation (paper A, Fig. 9): baseline — cascade=false, bone-constraint losses=false.
+defaults:
+  - override /data: synth_crops
+  - override /model: pose3dnet
+  - override /task: pose3d
+
+model:
+  cascade: false
+task:
+  loss:
+    use_bone_loss: false

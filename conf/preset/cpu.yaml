@@ -1,0 +1,28 @@
+# @package _global_
+# The same networks shrunk to learn within minutes on 2 CPU cores: 64x64 crops (16x16 heatmaps),
+# 32-channel hourglasses, a small synthetic set cached in memory, a few hundred steps.
+defaults:
+  - override /trainer: cpu
+
+data:
+  input_size: 64
+  batch_size: 32
+  num_workers: 0
+  sigma: 1.0
+  cache_images: true
+  synth:
+    n: 3000
+    image_size: 128
+model:
+  channels: 32
+  hourglass_depth: 3
+  part_channels: 16
+  fc_hidden: 128
+  dropout: 0.1
+task:
+  optimizer:
+    lr: 2.0e-3
+    milestones: [300]
+    interval: step
+trainer:
+  max_steps: 400

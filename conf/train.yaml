@@ -1,0 +1,22 @@
+# handkit-train: compose a DataModule, a network, a LightningModule task and a Trainer.
+#   handkit-train experiment=pose3d_full                     # paper sizes (SPEC §7)
+#   handkit-train experiment=pose3d_full preset=cpu          # shrunk widths / input for 2 CPU cores
+#   handkit-train -m experiment=pose3d_baseline,pose3d_cascade,pose3d_bone,pose3d_full preset=cpu
+defaults:
+  - data: synth_crops
+  - model: pose3dnet
+  - task: pose3d
+  - trainer: default
+  - logger: csv_tensorboard
+  - callbacks: default
+  - paths: default
+  - hydra: default
+  - experiment: null
+  - preset: paper
+  - _self_
+
+experiment_name: ${hydra:runtime.choices.experiment}
+seed: 0
+ckpt_path: null          # resume training from this checkpoint
+test_after_fit: true     # run the test split with the best/last weights and write metrics.json
+float32_matmul_precision: high

@@ -1,0 +1,11 @@
+# Smoke preset for 2 CPU cores: bf16 autocast where the CPU has native bf16 (AMX / AVX512-BF16).
+defaults:
+  - default
+  - _self_
+accelerator: cpu
+precision: ${handkit_cpu_precision:}
+max_epochs: -1
+max_steps: 400
+val_check_interval: null
+check_val_every_n_epoch: 1
+log_every_n_steps: 20

@@ -1,0 +1,12 @@
+_target_: lightning.pytorch.Trainer
+accelerator: auto
+devices: 1
+precision: 32-true
+max_epochs: 100
+max_steps: -1
+val_check_interval: 1.0
+check_val_every_n_epoch: 1
+log_every_n_steps: 10
+gradient_clip_val: null
+deterministic: false
+default_root_dir: ${paths.output_dir}

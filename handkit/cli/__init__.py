@@ -1,0 +1,1 @@
+"""Command-line entry points (Hydra apps for train/eval, argparse for report)."""

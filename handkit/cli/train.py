@@ -1,0 +1,64 @@
+"""``handkit-train``: fit a task from the composed Hydra config, test it, write ``metrics.json``.
+
+    handkit-train experiment=pose3d_full preset=cpu
+    handkit-train -m experiment=pose3d_baseline,pose3d_cascade,pose3d_bone,pose3d_full preset=cpu
+    handkit-train experiment=pose3d_full ckpt_path=runs/.../checkpoints/last.ckpt   # resume
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, setup_run
+from handkit.metrics.record import split_stage_metrics, write_metrics
+
+register_resolvers()
+
+
+def train(cfg: DictConfig) -> dict:
+    """Fit, optionally test, and write the run's metrics record into ``paths.output_dir``."""
+    out_dir = Path(cfg.paths.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    setup_run(cfg)
+    datamodule, task = build(cfg)
+    trainer = build_trainer(cfg)
+    start = time.perf_counter()
+    trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    fit_s = time.perf_counter() - start
+    metrics = split_stage_metrics(trainer.callback_metrics)
+    if cfg.get("test_after_fit", True):
+        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        trainer.test(task, datamodule=datamodule, ckpt_path=best or None)
+        metrics.update(split_stage_metrics(trainer.callback_metrics))
+    record = {
+        "task": type(task).__name__,
+        "experiment": cfg.get("experiment_name"),
+        "dataset": str(datamodule.root),
+        "protocol": OmegaConf.to_container(cfg.task.get("metric", {}), resolve=True),
+        "metrics": metrics,
+        "curves": getattr(task, "curves", {}),
+        "summary": {
+            "global_step": int(trainer.global_step),
+            "epochs": int(trainer.current_epoch),
+            "fit_seconds": round(fit_s, 2),
+            "parameters": int(sum(p.numel() for p in task.parameters())),
+            "model": OmegaConf.to_container(cfg.model, resolve=True),
+            "loss": OmegaConf.to_container(cfg.task.get("loss", {}), resolve=True),
+        },
+    }
+    write_metrics(out_dir, record)
+    return record
+
+
+@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="train")
+def main(cfg: DictConfig) -> None:
+    train(cfg)
+
+
+if __name__ == "__main__":
+    main()

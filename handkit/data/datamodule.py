@@ -1,0 +1,212 @@
+"""LightningDataModules over the unified format, one per task.
+
+A DataModule points at a dataset folder (``root``). When the folder is missing and ``synth`` is
+given, ``prepare_data`` generates the synthetic default data there first, so every experiment
+runs on a fresh machine with no download.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import cv2
+import lightning as L
+import numpy as np
+from torch.utils.data import DataLoader, Dataset
+
+from handkit.data.codecs import gaussian_heatmaps, normalise_joints3d, to_heatmap_coords
+from handkit.data.schema import HandDataset, column_array, read_dataset
+from handkit.data.transforms import AugmentConfig, apply_pipeline, build_pipeline, crop_hand, to_tensor_image
+from handkit.skeleton import NUM_HAND_JOINTS, SIDES
+
+
+def load_rgb(path: Path) -> np.ndarray:
+    """Read an image file as uint8 HxWx3 RGB; raises naming the file when unreadable."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FileNotFoundError(f"{path}: cannot read image")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def ensure_dataset(root: str | Path, synth: dict[str, Any] | None) -> Path:
+    """Return ``root``; generate synthetic data there first if it is missing and ``synth`` is set."""
+    root = Path(root)
+    if not (root / "manifest.json").is_file():
+        if not synth:
+            raise FileNotFoundError(f"{root}: no dataset here (manifest.json missing) and no synth config to generate one")
+        from handkit.data.synth import generate_dataset
+
+        generate_dataset(root, **synth)
+    return root
+
+
+class Pose3DDataset(Dataset):
+    """Hand crops with 2D heatmap and normalised 3D targets, one item per annotated hand.
+
+    Item keys: ``image`` (3, S, S) float32; ``heatmaps`` (21, S/stride, S/stride); ``joints3d``
+    (21, 3) root-relative / scale-bone units; ``joint_valid`` (21,) bool; ``kp3d_mm`` (21, 3);
+    ``root_mm`` (3,); ``scale_mm`` (); ``side`` index into skeleton.SIDES (after any flip).
+    """
+
+    def __init__(
+        self,
+        ds: HandDataset,
+        split: str,
+        input_size: int,
+        heatmap_stride: int,
+        sigma: float,
+        crop_enlarge: float,
+        root_joint: str,
+        scale_bone: str,
+        augment: AugmentConfig | None,
+        cache_images: bool,
+    ):
+        self.ds = ds
+        samples = ds.samples
+        inst = ds.instances
+        split_of = dict(zip(samples.column("sample_id").to_pylist(), samples.column("split").to_pylist()))
+        row_of = {sid: i for i, sid in enumerate(samples.column("sample_id").to_pylist())}
+        kp3d_state = column_array(inst, "instances", "kp3d_state")
+        sample_ids = inst.column("sample_id").to_pylist()
+        has3d = (kp3d_state > 0).all(axis=1)
+        keep = np.array([split_of.get(s) == split for s in sample_ids]) & has3d
+        self.index = np.flatnonzero(keep)
+        if len(self.index) == 0:
+            raise ValueError(f"{ds.root}: no hands with full 3D annotation in split {split!r}")
+        self.sample_rows = np.array([row_of[sample_ids[i]] for i in self.index])
+        self.kp2d = column_array(inst, "instances", "kp2d")[self.index]
+        self.kp2d_state = column_array(inst, "instances", "kp2d_state")[self.index]
+        self.kp3d = column_array(inst, "instances", "kp3d")[self.index]
+        self.boxes = column_array(inst, "instances", "bbox_xyxy")[self.index]
+        self.sides = np.array([SIDES.index(s) for s in np.asarray(inst.column("hand_side").to_pylist())[self.index]])
+        self.image_paths = samples.column("image_path").to_pylist()
+        self.input_size = input_size
+        self.stride = heatmap_stride
+        self.sigma = sigma
+        self.crop_enlarge = crop_enlarge
+        self.root_joint = root_joint
+        self.scale_bone = scale_bone
+        self.pipeline = build_pipeline(augment)
+        self.cache: dict[int, tuple[np.ndarray, np.ndarray]] | None = {} if cache_images else None
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _crop(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        if self.cache is not None and i in self.cache:
+            return self.cache[i]
+        image = load_rgb(self.ds.resolve(self.image_paths[self.sample_rows[i]]))
+        crop, kp = crop_hand(image, self.kp2d[i], self.boxes[i], self.input_size, self.crop_enlarge)
+        if self.cache is not None:
+            self.cache[i] = (crop, kp)
+        return crop, kp
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        crop, kp = self._crop(i)
+        out, flipped = apply_pipeline(self.pipeline, crop, kp)
+        kp3d = self.kp3d[i].copy()
+        side = int(self.sides[i])
+        if flipped:
+            kp3d[:, 0] *= -1.0
+            side = SIDES.index({"left": "right", "right": "left"}.get(SIDES[side], "unknown"))
+        joints3d, root_mm, scale_mm = normalise_joints3d(kp3d, self.root_joint, self.scale_bone)
+        hm_size = self.input_size // self.stride
+        hm_pts = to_heatmap_coords(out["keypoints"], self.stride)
+        valid2d = (self.kp2d_state[i] > 0) & np.isfinite(hm_pts).all(axis=1)
+        heatmaps = gaussian_heatmaps(np.nan_to_num(hm_pts), valid2d, (hm_size, hm_size), self.sigma)
+        return {
+            "image": to_tensor_image(out["image"]),
+            "heatmaps": heatmaps,
+            "joints3d": joints3d,
+            "joint_valid": np.ones(NUM_HAND_JOINTS, bool),
+            "kp3d_mm": kp3d.astype(np.float32),
+            "root_mm": root_mm,
+            "scale_mm": scale_mm,
+            "side": side,
+        }
+
+
+@dataclasses.dataclass
+class _Splits:
+    train: str = "train"
+    val: str = "val"
+    test: str = "test"
+
+
+class Pose3DDataModule(L.LightningDataModule):
+    """3D hand pose from RGB crops (SPEC §4) over any unified-format dataset with kp3d."""
+
+    def __init__(
+        self,
+        root: str,
+        batch_size: int = 8,
+        num_workers: int = 0,
+        input_size: int = 256,
+        heatmap_stride: int = 4,
+        sigma: float = 2.0,
+        crop_enlarge: float = 1.3,
+        root_joint: str = "middle_mcp",
+        scale_bone: str = "middle_mcp_pip",
+        augment: dict[str, float] | None = None,
+        splits: dict[str, str] | None = None,
+        cache_images: bool = False,
+        synth: dict[str, Any] | None = None,
+    ):
+        super().__init__()
+        self.root = Path(root)
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.item_args = dict(
+            input_size=input_size,
+            heatmap_stride=heatmap_stride,
+            sigma=sigma,
+            crop_enlarge=crop_enlarge,
+            root_joint=root_joint,
+            scale_bone=scale_bone,
+            cache_images=cache_images,
+        )
+        self.augment = AugmentConfig(**(augment or {}))
+        self.splits = _Splits(**(splits or {}))
+        self.synth = synth
+        self.datasets: dict[str, Pose3DDataset] = {}
+
+    def prepare_data(self) -> None:
+        ensure_dataset(self.root, self.synth)
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.datasets:
+            return
+        ds = read_dataset(ensure_dataset(self.root, self.synth))
+        for name in ("train", "val", "test"):
+            split = getattr(self.splits, name)
+            self.datasets[name] = Pose3DDataset(
+                ds, split, augment=self.augment if name == "train" else None, **self.item_args
+            )
+
+    def mean_pose(self) -> np.ndarray:
+        """(21, 3) mean normalised training pose: the "mean pose" reference predictor."""
+        self.setup()
+        tr = self.datasets["train"]
+        normed, _, _ = normalise_joints3d(tr.kp3d, self.item_args["root_joint"], self.item_args["scale_bone"])
+        return normed.mean(axis=0)
+
+    def _loader(self, name: str, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            self.datasets[name],
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            drop_last=shuffle and len(self.datasets[name]) > self.batch_size,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)

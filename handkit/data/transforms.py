@@ -1,0 +1,106 @@
+"""Image transforms: hand crops, albumentations pipelines and the side-aware horizontal flip.
+
+Albumentations moves pixels, boxes and keypoints together; a horizontal flip also mirrors the
+hand's anatomy, so :func:`apply_pipeline` reports it and callers swap left/right side labels and
+negate x of 3D joints (the mirror through the camera's y-z plane).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import albumentations as A
+import cv2
+import numpy as np
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class AugmentConfig:
+    """Train-time augmentation strengths (0 disables a transform)."""
+
+    hflip: float = 0.0
+    scale: float = 0.1
+    shift: float = 0.05
+    color_jitter: float = 0.8
+    noise: float = 0.2
+    blur: float = 0.1
+
+
+def build_pipeline(cfg: AugmentConfig | None, boxes: bool = False) -> A.Compose:
+    """Albumentations pipeline for uint8 HxWx3 images with keypoints (xy px), optionally boxes.
+
+    ``cfg=None`` gives the identity pipeline used at evaluation.
+    """
+    ops: list[A.BasicTransform] = []
+    if cfg is not None:
+        if cfg.hflip > 0:
+            ops.append(A.HorizontalFlip(p=cfg.hflip))
+        if cfg.scale > 0 or cfg.shift > 0:
+            ops.append(
+                A.Affine(
+                    scale=(1 - cfg.scale, 1 + cfg.scale),
+                    translate_percent=(-cfg.shift, cfg.shift),
+                    border_mode=cv2.BORDER_REFLECT_101,
+                    p=1.0,
+                )
+            )
+        if cfg.color_jitter > 0:
+            ops.append(A.ColorJitter(0.3, 0.3, 0.3, 0.05, p=cfg.color_jitter))
+        if cfg.noise > 0:
+            ops.append(A.GaussNoise(std_range=(0.02, 0.06), p=cfg.noise))
+        if cfg.blur > 0:
+            ops.append(A.GaussianBlur(blur_limit=(3, 5), p=cfg.blur))
+    return A.Compose(
+        ops,
+        keypoint_params=A.KeypointParams(format="xy", remove_invisible=False),
+        bbox_params=A.BboxParams(format="pascal_voc", label_fields=["box_labels"], clip=True) if boxes else None,
+        save_applied_params=True,
+    )
+
+
+def apply_pipeline(pipeline: A.Compose, image: np.ndarray, keypoints: np.ndarray, **targets: Any) -> tuple[dict, bool]:
+    """Run ``pipeline``; returns (albumentations result, whether a horizontal flip was applied).
+
+    keypoints: (N, 2) px; NaN rows are carried through as NaN.
+    """
+    kp = np.asarray(keypoints, np.float32).reshape(-1, 2)
+    bad = ~np.isfinite(kp).all(axis=1)
+    out = pipeline(image=image, keypoints=np.where(bad[:, None], 0.0, kp), **targets)
+    out["keypoints"] = np.asarray(out["keypoints"], np.float32).reshape(-1, 2)
+    out["keypoints"][bad] = np.nan
+    flipped = any(name == "HorizontalFlip" for name, _ in out.get("applied_transforms", []))
+    return out, flipped
+
+
+def square_crop_affine(box_xyxy: np.ndarray, out_size: int, enlarge: float) -> np.ndarray:
+    """2x3 affine mapping a square of side ``enlarge * max(w, h)`` centred on the box to out_size²."""
+    x0, y0, x1, y1 = (float(v) for v in box_xyxy)
+    side = max(x1 - x0, y1 - y0, 1.0) * enlarge
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    s = out_size / side
+    # pixel-centre convention: crop pixel c covers source [cx - side/2 + (c + 0.5)/s]
+    tx = -(cx - side / 2) * s - 0.5 + 0.5 * s
+    ty = -(cy - side / 2) * s - 0.5 + 0.5 * s
+    return np.array([[s, 0.0, tx], [0.0, s, ty]], np.float32)
+
+
+def warp_points(affine: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Apply a 2x3 affine to (N, 2) points."""
+    return pts @ affine[:, :2].T + affine[:, 2]
+
+
+def crop_hand(image: np.ndarray, kp2d: np.ndarray, box_xyxy: np.ndarray, out_size: int, enlarge: float):
+    """Square hand crop resized to out_size²; returns (crop uint8, kp2d in crop px, 2x3 affine)."""
+    affine = square_crop_affine(box_xyxy, out_size, enlarge)
+    crop = cv2.warpAffine(image, affine, (out_size, out_size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    return crop, warp_points(affine, kp2d), affine
+
+
+def to_tensor_image(image: np.ndarray) -> np.ndarray:
+    """uint8 HxWx3 RGB -> float32 3xHxW, ImageNet-normalised."""
+    x = (image.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return np.ascontiguousarray(x.transpose(2, 0, 1))

@@ -1,0 +1,57 @@
+"""The metrics file (``metrics.json``) every run and evaluation writes, and its reader.
+
+Record: ``{"format": "handkit-metrics", "version", "task", "experiment", "dataset", "protocol",
+"metrics": {stage: {name: float}}, "curves": {stage: {...}}, "summary": {...}}`` — ``stage`` is
+``val``, ``test`` or a reference predictor such as ``test/mean_pose``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+METRICS_FORMAT = "handkit-metrics"
+METRICS_VERSION = 1
+METRICS_FILE = "metrics.json"
+
+
+def split_stage_metrics(flat: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """``{"test/mean_pose/auc": v}`` -> ``{"test/mean_pose": {"auc": v}}`` (last path part is the name)."""
+    out: dict[str, dict[str, float]] = {}
+    for key, value in flat.items():
+        stage, _, name = str(key).rpartition("/")
+        v = float(value)
+        if stage and math.isfinite(v):
+            out.setdefault(stage, {})[name] = v
+    return out
+
+
+def write_metrics(folder: str | os.PathLike, record: dict[str, Any]) -> Path:
+    """Atomically write ``folder/metrics.json`` (temp file + rename)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    record = {"format": METRICS_FORMAT, "version": METRICS_VERSION, **record}
+    fd, tmp = tempfile.mkstemp(prefix=".metrics-", suffix=".json", dir=folder)
+    with os.fdopen(fd, "w") as f:
+        json.dump(record, f, indent=2, sort_keys=True)
+    path = folder / METRICS_FILE
+    os.replace(tmp, path)
+    return path
+
+
+def read_metrics(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a metrics file (or the one inside a run folder); raises naming the file on a bad record."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / METRICS_FILE
+    record = json.loads(path.read_text())
+    if record.get("format") != METRICS_FORMAT:
+        raise ValueError(f"{path}: not a handkit metrics file (format={record.get('format')!r})")
+    if record.get("version") != METRICS_VERSION:
+        raise ValueError(f"{path}: metrics version {record.get('version')} != {METRICS_VERSION}")
+    return record

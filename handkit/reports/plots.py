@@ -1,0 +1,29 @@
+"""Figures for the reports (matplotlib, Agg backend: works headless)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def plot_pck_curves(curves: dict[str, dict[str, list[float]]], out: Path, title: str) -> Path:
+    """One 3D PCK curve per label: ``curves[label] = {"thresholds_mm": [...], "pck_curve": [...]}``."""
+    fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=120)
+    for label, c in curves.items():
+        style = "--" if "mean pose" in label else "-"
+        ax.plot(c["thresholds_mm"], c["pck_curve"], style, label=label, linewidth=1.6)
+    ax.set_xlabel("error threshold (mm)")
+    ax.set_ylabel("3D PCK")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.set_title(title)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out

@@ -1,0 +1,1 @@
+"""LightningModules: one per task, each wrapping a network from handkit.models with its losses and metrics."""

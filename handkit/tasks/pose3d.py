@@ -1,0 +1,118 @@
+"""3D hand pose task: trains a 3DHandPoseNet variant and evaluates 3D PCK / AUC / EPE (SPEC §4)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import nn
+
+from handkit.losses import pose3d_total_loss
+from handkit.metrics.pose3d import EvalUtil, align_prediction, pose3d_measures
+from handkit.skeleton import REFERENCE_BONES, ROOT_JOINTS
+
+
+class Pose3DTask(L.LightningModule):
+    """LightningModule for 3D hand pose from one RGB crop.
+
+    model: a network returning the dict of :class:`handkit.models.pose3dnet.Pose3DNet`.
+    loss: keyword arguments of :func:`handkit.losses.pose3d_total_loss` (lambdas, use_bone_loss).
+    optimizer: ``lr``, ``weight_decay``, ``milestones`` (epochs), ``gamma``.
+    metric: ``alignment`` (see :func:`handkit.metrics.pose3d.align_prediction`), ``root_joint``,
+    ``scale_bone`` (must match the DataModule's target normalisation), ``thresholds_mm``
+    (vmin, vmax, steps) of the AUC. monitor: the metric checkpointing maximises.
+    """
+
+    def __init__(
+        self,
+        model: nn.Module,
+        loss: dict[str, Any],
+        optimizer: dict[str, Any],
+        metric: dict[str, Any],
+        monitor: str = "val/auc",
+    ):
+        super().__init__()
+        self.save_hyperparameters(ignore=["model"])
+        self.monitor = monitor
+        self.curves: dict[str, dict[str, list[float]]] = {}
+        self.model = model
+        self.loss_args = dict(loss)
+        self.optim_args = dict(optimizer)
+        self.metric_args = dict(metric)
+        self.mean_pose: torch.Tensor | None = None
+        self._evals: dict[str, EvalUtil] = {}
+
+    def forward(self, images: torch.Tensor) -> dict[str, Any]:
+        return self.model(images)
+
+    def _loss(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+        out = self.model(batch["image"])
+        terms = pose3d_total_loss(out, batch["heatmaps"], batch["joints3d"], joint_mask=batch["joint_valid"], **self.loss_args)
+        return out, terms
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        _, terms = self._loss(batch)
+        self.log_dict({f"train/{k}": v for k, v in terms.items()}, prog_bar=False, batch_size=len(batch["image"]))
+        self.log("train/loss", terms["loss"], prog_bar=True, batch_size=len(batch["image"]))
+        return terms["loss"]
+
+    # ----------------------------------------------------------------- evaluation
+    def on_fit_start(self) -> None:
+        self._set_mean_pose()
+
+    def on_test_start(self) -> None:
+        self._set_mean_pose()
+
+    def _set_mean_pose(self) -> None:
+        dm = getattr(self.trainer, "datamodule", None)
+        if dm is not None and hasattr(dm, "mean_pose"):
+            self.mean_pose = torch.as_tensor(dm.mean_pose())
+
+    def _to_mm(self, pred_norm: np.ndarray, batch: dict[str, torch.Tensor]) -> np.ndarray:
+        gt = batch["kp3d_mm"].cpu().numpy()
+        return align_prediction(
+            pred_norm,
+            gt,
+            mode=self.metric_args["alignment"],
+            root=ROOT_JOINTS[self.metric_args["root_joint"]],
+            scale_bone=REFERENCE_BONES[self.metric_args["scale_bone"]],
+        )
+
+    def _eval_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
+        out, terms = self._loss(batch)
+        n = len(batch["image"])
+        self.log(f"{stage}/loss", terms["loss"], batch_size=n, prog_bar=stage == "val")
+        gt = batch["kp3d_mm"].cpu().numpy()
+        vis = batch["joint_valid"].cpu().numpy()
+        pred = self._to_mm(out["joints3d"].detach().float().cpu().numpy(), batch)
+        self._evals.setdefault(stage, EvalUtil()).feed(gt, vis, pred)
+        if self.mean_pose is not None:
+            ref = np.broadcast_to(self.mean_pose.numpy(), gt.shape).copy()
+            self._evals.setdefault(f"{stage}/mean_pose", EvalUtil()).feed(gt, vis, self._to_mm(ref, batch))
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._eval_step("val", batch)
+
+    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._eval_step("test", batch)
+
+    def _finish(self, stage: str) -> None:
+        vmin, vmax, steps = self.metric_args["thresholds_mm"]
+        for key in [k for k in self._evals if k == stage or k.startswith(stage + "/")]:
+            m = pose3d_measures(self._evals.pop(key), vmin, vmax, steps)
+            scalars = {f"{key}/{k}": v for k, v in m.items() if isinstance(v, float)}
+            self.log_dict(scalars, prog_bar=key == stage)
+            self.curves[key] = {"thresholds_mm": m["thresholds_mm"], "pck_curve": m["pck_curve"]}
+
+    def on_validation_epoch_end(self) -> None:
+        self._finish("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._finish("test")
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        opt = torch.optim.Adam(self.parameters(), lr=self.optim_args["lr"], weight_decay=self.optim_args.get("weight_decay", 0.0))
+        sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(self.optim_args["milestones"]), gamma=self.optim_args["gamma"])
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": self.optim_args.get("interval", "epoch")}}
