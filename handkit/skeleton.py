@@ -84,8 +84,9 @@ def hand_point_from_arm(wrist: np.ndarray, elbow: np.ndarray, ratio: float) -> n
     return wrist + ratio * (wrist - elbow)
 
 
-def bone_vectors(joints: np.ndarray) -> np.ndarray:
-    """(..., 21, D) joints -> (..., 20, D) child - parent vectors in HAND_BONES order."""
+def bone_vectors(joints):
+    """(..., 21, D) joints (numpy array or torch tensor) -> (..., 20, D) child - parent vectors in
+    HAND_BONES order."""
     parents = [p for p, _ in HAND_BONES]
     children = [c for _, c in HAND_BONES]
     return joints[..., children, :] - joints[..., parents, :]

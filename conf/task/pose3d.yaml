@@ -1,5 +1,5 @@
 _target_: handkit.tasks.pose3d.Pose3DTask
-monitor: val/auc     # checkpoint selection metric (maximised)
+monitor: val/auc_20_50     # checkpoint selection metric (maximised)
 loss:
   lambda_hm: 0.1
   lambda_pr: 1.0
@@ -13,7 +13,6 @@ optimizer:
   gamma: 0.1
   interval: epoch
 metric:
-  alignment: root_scale        # none | root_scale | procrustes (root + GT scale bone, RHD-style)
+  alignment: root_scale   # none | root_scale (RHD: GT root + GT scale bone) | root_ratio | procrustes | centroid_scale
   root_joint: ${data.root_joint}
   scale_bone: ${data.scale_bone}
-  thresholds_mm: [20.0, 50.0, 15]   # AUC range (vmin, vmax, steps) as EvalUtil.get_measures

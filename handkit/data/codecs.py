@@ -1,4 +1,4 @@
-"""Target encoders: keypoints -> Gaussian heatmaps, 3D joints -> normalised root-relative targets.
+"""Target encoders: keypoints -> Gaussian heatmaps.
 
 Pixel convention everywhere: 0-based, pixel centres at integer coordinates. A point at input pixel
 ``u`` lands at heatmap pixel ``(u + 0.5) / stride - 0.5``.
@@ -7,8 +7,6 @@ Pixel convention everywhere: 0-based, pixel centres at integer coordinates. A po
 from __future__ import annotations
 
 import numpy as np
-
-from handkit.skeleton import REFERENCE_BONES, ROOT_JOINTS
 
 
 def to_heatmap_coords(uv: np.ndarray, stride: float) -> np.ndarray:
@@ -31,17 +29,3 @@ def gaussian_heatmaps(points: np.ndarray, valid: np.ndarray, size: tuple[int, in
     maps = gy[:, :, None] * gx[:, None, :]
     maps[~np.asarray(valid, bool)] = 0.0
     return maps.astype(np.float32)
-
-
-def normalise_joints3d(kp3d: np.ndarray, root: str, scale_bone: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Root-relative 3D joints divided by a reference bone length (SPEC §4 "Targets").
-
-    kp3d: (..., 21, 3) mm. Returns (normalised (..., 21, 3), root (..., 3) mm, scale (...,) mm).
-    ``root`` names a joint of skeleton.ROOT_JOINTS, ``scale_bone`` a bone of skeleton.REFERENCE_BONES.
-    """
-    r = ROOT_JOINTS[root]
-    a, b = REFERENCE_BONES[scale_bone]
-    root_mm = kp3d[..., r, :]
-    scale = np.linalg.norm(kp3d[..., b, :] - kp3d[..., a, :], axis=-1)
-    normed = (kp3d - root_mm[..., None, :]) / np.maximum(scale, 1e-6)[..., None, None]
-    return normed.astype(np.float32), root_mm.astype(np.float32), scale.astype(np.float32)

@@ -16,10 +16,11 @@ import lightning as L
 import numpy as np
 from torch.utils.data import DataLoader, Dataset
 
-from handkit.data.codecs import gaussian_heatmaps, normalise_joints3d, to_heatmap_coords
+from handkit.data.codecs import gaussian_heatmaps, to_heatmap_coords
 from handkit.data.schema import HandDataset, column_array, read_dataset
 from handkit.data.transforms import AugmentConfig, apply_pipeline, build_pipeline, crop_hand, to_tensor_image
-from handkit.skeleton import NUM_HAND_JOINTS, SIDES
+from handkit.geometry import normalize_root_relative
+from handkit.skeleton import NUM_HAND_JOINTS, REFERENCE_BONES, ROOT_JOINTS, SIDE_SWAP, SIDES
 
 
 def load_rgb(path: Path) -> np.ndarray:
@@ -110,8 +111,8 @@ class Pose3DDataset(Dataset):
         side = int(self.sides[i])
         if flipped:
             kp3d[:, 0] *= -1.0
-            side = SIDES.index({"left": "right", "right": "left"}.get(SIDES[side], "unknown"))
-        joints3d, root_mm, scale_mm = normalise_joints3d(kp3d, self.root_joint, self.scale_bone)
+            side = SIDES.index(SIDE_SWAP[SIDES[side]])
+        joints3d, root_mm, scale_mm = normalize_root_relative(kp3d, ROOT_JOINTS[self.root_joint], REFERENCE_BONES[self.scale_bone])
         hm_size = self.input_size // self.stride
         hm_pts = to_heatmap_coords(out["keypoints"], self.stride)
         valid2d = (self.kp2d_state[i] > 0) & np.isfinite(hm_pts).all(axis=1)
@@ -119,11 +120,11 @@ class Pose3DDataset(Dataset):
         return {
             "image": to_tensor_image(out["image"]),
             "heatmaps": heatmaps,
-            "joints3d": joints3d,
+            "joints3d": joints3d.astype(np.float32),
             "joint_valid": np.ones(NUM_HAND_JOINTS, bool),
             "kp3d_mm": kp3d.astype(np.float32),
-            "root_mm": root_mm,
-            "scale_mm": scale_mm,
+            "root_mm": root_mm.reshape(3).astype(np.float32),
+            "scale_mm": np.float32(scale_mm.item()),
             "side": side,
         }
 
@@ -189,7 +190,8 @@ class Pose3DDataModule(L.LightningDataModule):
         """(21, 3) mean normalised training pose: the "mean pose" reference predictor."""
         self.setup()
         tr = self.datasets["train"]
-        normed, _, _ = normalise_joints3d(tr.kp3d, self.item_args["root_joint"], self.item_args["scale_bone"])
+        a = self.item_args
+        normed, _, _ = normalize_root_relative(tr.kp3d, ROOT_JOINTS[a["root_joint"]], REFERENCE_BONES[a["scale_bone"]])
         return normed.mean(axis=0)
 
     def _loader(self, name: str, shuffle: bool) -> DataLoader:

@@ -60,8 +60,8 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
                 "model": label,
                 "cascade": rec["summary"]["model"].get("cascade"),
                 "bone loss": rec["summary"]["loss"].get("use_bone_loss"),
-                "AUC (ours)": m.get("auc"),
-                "PCK@20mm (ours)": m.get("pck_20mm"),
+                "AUC 20-50mm (ours)": m.get("auc_20_50"),
+                "PCK@20mm (ours)": m.get("pck@20"),
                 "mean EPE mm (ours)": m.get("mean_epe_mm"),
                 "median EPE mm (ours)": m.get("median_epe_mm"),
                 "3D PCK (paper, FreiHAND)": POSE3D_ABLATION_FIG9.get(exp),
@@ -77,8 +77,8 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
         rows.append(
             {
                 "model": "mean pose (training-set mean)",
-                "AUC (ours)": m.get("auc"),
-                "PCK@20mm (ours)": m.get("pck_20mm"),
+                "AUC 20-50mm (ours)": m.get("auc_20_50"),
+                "PCK@20mm (ours)": m.get("pck@20"),
                 "mean EPE mm (ours)": m.get("mean_epe_mm"),
                 "median EPE mm (ours)": m.get("median_epe_mm"),
             }
@@ -87,11 +87,10 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
             curves["mean pose"] = ref["curves"][f"{stage}/mean_pose"]
     df = pd.DataFrame(rows)
     datasets = sorted({r["dataset"] for r in records})
-    lo, hi, steps = protocol.get("thresholds_mm", ["?", "?", "?"])
     notes = [
         f"ours: {stage} split of {', '.join(datasets)}; alignment `{protocol.get('alignment')}` "
         f"(root `{protocol.get('root_joint')}`, scale bone `{protocol.get('scale_bone')}`), "
-        f"AUC over {lo}-{hi} mm in {steps} steps (EvalUtil).",
+        "AUC over 20-50 mm in 15 thresholds, per-keypoint EvalUtil averaging (handkit.metrics.pose3d).",
         "paper: Fig. 9 of paper A, trained and tested on FreiHAND at full size; ours are the runs listed, "
         "so compare the ordering of the rows, not the absolute values, unless the data and preset match.",
         "runs: " + ", ".join(f"`{r['run_dir']}`" for r in records),

@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from handkit.losses import pose3d_total_loss
-from handkit.metrics.pose3d import EvalUtil, align_prediction, pose3d_measures
+from handkit.metrics.pose3d import align_prediction, pose3d_metrics
 from handkit.skeleton import REFERENCE_BONES, ROOT_JOINTS
 
 
@@ -21,8 +21,9 @@ class Pose3DTask(L.LightningModule):
     loss: keyword arguments of :func:`handkit.losses.pose3d_total_loss` (lambdas, use_bone_loss).
     optimizer: ``lr``, ``weight_decay``, ``milestones`` (epochs), ``gamma``.
     metric: ``alignment`` (see :func:`handkit.metrics.pose3d.align_prediction`), ``root_joint``,
-    ``scale_bone`` (must match the DataModule's target normalisation), ``thresholds_mm``
-    (vmin, vmax, steps) of the AUC. monitor: the metric checkpointing maximises.
+    ``scale_bone`` (must match the DataModule's target normalisation). The prediction is brought to
+    mm by that alignment, then :func:`handkit.metrics.pose3d.pose3d_metrics` (EvalUtil) scores it.
+    monitor: the metric checkpointing maximises.
     """
 
     def __init__(
@@ -31,7 +32,7 @@ class Pose3DTask(L.LightningModule):
         loss: dict[str, Any],
         optimizer: dict[str, Any],
         metric: dict[str, Any],
-        monitor: str = "val/auc",
+        monitor: str = "val/auc_20_50",
     ):
         super().__init__()
         self.save_hyperparameters(ignore=["model"])
@@ -41,8 +42,8 @@ class Pose3DTask(L.LightningModule):
         self.loss_args = dict(loss)
         self.optim_args = dict(optimizer)
         self.metric_args = dict(metric)
-        self.mean_pose: torch.Tensor | None = None
-        self._evals: dict[str, EvalUtil] = {}
+        self.mean_pose: np.ndarray | None = None
+        self._eval: dict[str, dict[str, list[np.ndarray]]] = {}
 
     def forward(self, images: torch.Tensor) -> dict[str, Any]:
         return self.model(images)
@@ -65,16 +66,19 @@ class Pose3DTask(L.LightningModule):
     def on_test_start(self) -> None:
         self._set_mean_pose()
 
+    def on_validation_start(self) -> None:
+        self._set_mean_pose()
+
     def _set_mean_pose(self) -> None:
         dm = getattr(self.trainer, "datamodule", None)
-        if dm is not None and hasattr(dm, "mean_pose"):
-            self.mean_pose = torch.as_tensor(dm.mean_pose())
+        if self.mean_pose is None and dm is not None and hasattr(dm, "mean_pose"):
+            self.mean_pose = dm.mean_pose()
 
-    def _to_mm(self, pred_norm: np.ndarray, batch: dict[str, torch.Tensor]) -> np.ndarray:
-        gt = batch["kp3d_mm"].cpu().numpy()
+    def _to_mm(self, pred_norm: np.ndarray, gt_mm: np.ndarray) -> np.ndarray:
+        """Normalised root-relative prediction -> mm by the configured alignment with the GT."""
         return align_prediction(
             pred_norm,
-            gt,
+            gt_mm,
             mode=self.metric_args["alignment"],
             root=ROOT_JOINTS[self.metric_args["root_joint"]],
             scale_bone=REFERENCE_BONES[self.metric_args["scale_bone"]],
@@ -82,15 +86,17 @@ class Pose3DTask(L.LightningModule):
 
     def _eval_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
         out, terms = self._loss(batch)
-        n = len(batch["image"])
-        self.log(f"{stage}/loss", terms["loss"], batch_size=n, prog_bar=stage == "val")
+        self.log(f"{stage}/loss", terms["loss"], batch_size=len(batch["image"]), prog_bar=stage == "val")
         gt = batch["kp3d_mm"].cpu().numpy()
         vis = batch["joint_valid"].cpu().numpy()
-        pred = self._to_mm(out["joints3d"].detach().float().cpu().numpy(), batch)
-        self._evals.setdefault(stage, EvalUtil()).feed(gt, vis, pred)
+        preds = {stage: out["joints3d"].detach().float().cpu().numpy()}
         if self.mean_pose is not None:
-            ref = np.broadcast_to(self.mean_pose.numpy(), gt.shape).copy()
-            self._evals.setdefault(f"{stage}/mean_pose", EvalUtil()).feed(gt, vis, self._to_mm(ref, batch))
+            preds[f"{stage}/mean_pose"] = np.broadcast_to(self.mean_pose, gt.shape)
+        for key, pred in preds.items():
+            acc = self._eval.setdefault(key, {"pred": [], "gt": [], "vis": []})
+            acc["pred"].append(self._to_mm(pred, gt))
+            acc["gt"].append(gt)
+            acc["vis"].append(vis)
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         self._eval_step("val", batch)
@@ -99,11 +105,10 @@ class Pose3DTask(L.LightningModule):
         self._eval_step("test", batch)
 
     def _finish(self, stage: str) -> None:
-        vmin, vmax, steps = self.metric_args["thresholds_mm"]
-        for key in [k for k in self._evals if k == stage or k.startswith(stage + "/")]:
-            m = pose3d_measures(self._evals.pop(key), vmin, vmax, steps)
-            scalars = {f"{key}/{k}": v for k, v in m.items() if isinstance(v, float)}
-            self.log_dict(scalars, prog_bar=key == stage)
+        for key in [k for k in self._eval if k == stage or k.startswith(stage + "/")]:
+            acc = {name: np.concatenate(v) for name, v in self._eval.pop(key).items()}
+            m = pose3d_metrics(acc["pred"], acc["gt"], acc["vis"], align="none")
+            self.log_dict({f"{key}/{k}": float(v) for k, v in m.items() if isinstance(v, float)}, prog_bar=False)
             self.curves[key] = {"thresholds_mm": m["thresholds_mm"], "pck_curve": m["pck_curve"]}
 
     def on_validation_epoch_end(self) -> None:

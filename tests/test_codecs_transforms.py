@@ -1,0 +1,37 @@
+import numpy as np
+
+from handkit.data.codecs import gaussian_heatmaps, to_heatmap_coords
+from handkit.data.transforms import AugmentConfig, apply_pipeline, build_pipeline, crop_hand
+
+
+def test_gaussian_heatmap_peak_location_and_invalid_joints():
+    maps = gaussian_heatmaps(np.array([[3.0, 5.0], [1.0, 1.0]]), np.array([True, False]), (8, 10), sigma=1.0)
+    assert maps.shape == (2, 8, 10)
+    assert np.unravel_index(maps[0].argmax(), maps[0].shape) == (5, 3)
+    assert maps[0, 5, 3] == 1.0 and np.isclose(maps[0, 5, 4], np.exp(-0.5))
+    assert not maps[1].any()
+
+
+def test_heatmap_coords_pixel_centre_convention():
+    # input pixels 0..3 (centres) pool into heatmap pixel 0 of stride 4; its centre is input 1.5
+    assert np.allclose(to_heatmap_coords(np.array([[1.5, 5.5]]), 4), [[0.0, 1.0]])
+
+
+def test_crop_maps_keypoints_onto_drawn_pixels():
+    img = np.zeros((100, 120, 3), np.uint8)
+    img[40, 70] = 255  # a dot at x=70, y=40
+    crop, kp, _ = crop_hand(img, np.array([[70.0, 40.0]]), np.array([50, 20, 90, 60]), out_size=80, enlarge=1.0)
+    # box side 40 px -> 80 px: scale 2, the dot covers crop pixels around (2*(70.5-50)-0.5, 2*(40.5-20)-0.5)
+    assert np.allclose(kp, [[40.5, 40.5]])
+    ys, xs = np.nonzero(crop[..., 0] > 60)
+    assert np.isclose(xs.mean(), 40.5, atol=0.5) and np.isclose(ys.mean(), 40.5, atol=0.5)
+
+
+def test_horizontal_flip_is_reported_and_mirrors_keypoints():
+    pipe = build_pipeline(AugmentConfig(hflip=1.0, scale=0, shift=0, color_jitter=0, noise=0, blur=0))
+    img = np.zeros((10, 20, 3), np.uint8)
+    out, flipped = apply_pipeline(pipe, img, np.array([[2.0, 3.0], [np.nan, np.nan]]))
+    assert flipped
+    assert np.allclose(out["keypoints"][0], [17.0, 3.0]) and np.isnan(out["keypoints"][1]).all()
+    out, flipped = apply_pipeline(build_pipeline(None), img, np.array([[2.0, 3.0]]))
+    assert not flipped and np.allclose(out["keypoints"], [[2.0, 3.0]])
