@@ -20,7 +20,7 @@ register_resolvers()
 
 
 def train(cfg: DictConfig) -> dict:
-    """Fit, optionally test, and write the run's metrics record into ``paths.output_dir``."""
+    """Fit, validate (and test) the best checkpoint, write the metrics record into ``paths.output_dir``."""
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
@@ -30,10 +30,11 @@ def train(cfg: DictConfig) -> dict:
     start = time.perf_counter()
     trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
     fit_s = time.perf_counter() - start
+    best = (trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else "") or None
+    trainer.validate(task, datamodule=datamodule, ckpt_path=best)
     metrics = split_stage_metrics(trainer.callback_metrics)
     if cfg.get("test_after_fit", True):
-        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
-        trainer.test(task, datamodule=datamodule, ckpt_path=best or None)
+        trainer.test(task, datamodule=datamodule, ckpt_path=best)
         metrics.update(split_stage_metrics(trainer.callback_metrics))
     record = {
         "task": type(task).__name__,

@@ -99,7 +99,7 @@ class Pose3DDataset(Dataset):
         if self.cache is not None and i in self.cache:
             return self.cache[i]
         image = load_rgb(self.ds.resolve(self.image_paths[self.sample_rows[i]]))
-        crop, kp = crop_hand(image, self.kp2d[i], self.boxes[i], self.input_size, self.crop_enlarge)
+        crop, kp, _ = crop_hand(image, self.kp2d[i], self.boxes[i], self.input_size, self.crop_enlarge)
         if self.cache is not None:
             self.cache[i] = (crop, kp)
         return crop, kp

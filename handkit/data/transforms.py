@@ -70,7 +70,7 @@ def apply_pipeline(pipeline: A.Compose, image: np.ndarray, keypoints: np.ndarray
     kp = np.asarray(keypoints, np.float32).reshape(-1, 2)
     bad = ~np.isfinite(kp).all(axis=1)
     out = pipeline(image=image, keypoints=np.where(bad[:, None], 0.0, kp), **targets)
-    out["keypoints"] = np.asarray(out["keypoints"], np.float32).reshape(-1, 2)
+    out["keypoints"] = np.asarray(out["keypoints"], np.float32).reshape(len(kp), -1)[:, :2].copy()
     out["keypoints"][bad] = np.nan
     flipped = any(name == "HorizontalFlip" for name, _ in out.get("applied_transforms", []))
     return out, flipped

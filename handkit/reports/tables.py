@@ -58,14 +58,14 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
         rows.append(
             {
                 "model": label,
-                "cascade": rec["summary"]["model"].get("cascade"),
-                "bone loss": rec["summary"]["loss"].get("use_bone_loss"),
+                "cascade": "yes" if rec["summary"]["model"].get("cascade") else "no",
+                "bone loss": "yes" if rec["summary"]["loss"].get("use_bone_loss") else "no",
                 "AUC 20-50mm (ours)": m.get("auc_20_50"),
                 "PCK@20mm (ours)": m.get("pck@20"),
                 "mean EPE mm (ours)": m.get("mean_epe_mm"),
                 "median EPE mm (ours)": m.get("median_epe_mm"),
                 "3D PCK (paper, FreiHAND)": POSE3D_ABLATION_FIG9.get(exp),
-                "steps": rec["summary"].get("global_step"),
+                "steps": str(rec["summary"].get("global_step")),
                 "params (M)": rec["summary"].get("parameters", 0) / 1e6,
             }
         )
@@ -77,6 +77,8 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
         rows.append(
             {
                 "model": "mean pose (training-set mean)",
+                "cascade": "",
+                "bone loss": "",
                 "AUC 20-50mm (ours)": m.get("auc_20_50"),
                 "PCK@20mm (ours)": m.get("pck@20"),
                 "mean EPE mm (ours)": m.get("mean_epe_mm"),

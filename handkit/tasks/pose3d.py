@@ -55,8 +55,9 @@ class Pose3DTask(L.LightningModule):
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         _, terms = self._loss(batch)
-        self.log_dict({f"train/{k}": v for k, v in terms.items()}, prog_bar=False, batch_size=len(batch["image"]))
-        self.log("train/loss", terms["loss"], prog_bar=True, batch_size=len(batch["image"]))
+        n = len(batch["image"])
+        self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "loss"}, batch_size=n)
+        self.log("train/loss", terms["loss"], prog_bar=True, batch_size=n)
         return terms["loss"]
 
     # ----------------------------------------------------------------- evaluation

@@ -1,0 +1,136 @@
+"""``handkit-data``: dataset tools (validate, stats, preview, synth).
+
+Each subcommand is one ``_add_<name>(subparsers)`` function that declares its arguments and sets
+``func`` to the handler ``(args, console) -> exit code``; add a new one to :data:`SUBCOMMANDS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+from rich.console import Console
+
+#: Violations printed by ``validate`` before the rest are only counted.
+MAX_PRINTED_VIOLATIONS = 50
+
+
+def _say(console: Console, text: str, style: str | None = None) -> None:
+    """Print plain text (no markup, no wrapping) so paths and ``table[sample=...]`` stay intact."""
+    console.print(text, style=style, markup=False, highlight=False, soft_wrap=True)
+
+
+def _validate(args: argparse.Namespace, console: Console) -> int:
+    from handkit.data.validate import validate_dataset
+
+    violations = validate_dataset(args.dir, reproj_tol_px=args.tol, check_files=not args.no_files)
+    if not violations:
+        _say(console, f"OK: {args.dir} is a valid handkit dataset")
+        return 0
+    for v in violations[:MAX_PRINTED_VIOLATIONS]:
+        _say(console, str(v), "red")
+    hidden = len(violations) - MAX_PRINTED_VIOLATIONS
+    more = f" ({hidden} not shown)" if hidden > 0 else ""
+    _say(console, f"{len(violations)} violations in {args.dir}{more}", "bold red")
+    return 1
+
+
+def _add_validate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("validate", help="check a dataset folder against the unified format")
+    p.add_argument("dir", help="dataset folder (manifest.json + Parquet tables)")
+    p.add_argument("--tol", type=float, default=1.0, help="kp2d vs K kp3d reprojection tolerance, px")
+    p.add_argument("--no-files", action="store_true", help="do not check that referenced files exist")
+    p.set_defaults(func=_validate)
+
+
+def _stats(args: argparse.Namespace, console: Console) -> int:
+    from data_tools.stats import dataset_stats, print_stats
+
+    stats = dataset_stats(args.dir)
+    if args.json:
+        print(json.dumps(stats, indent=2))
+    else:
+        print_stats(stats, console)
+    return 0
+
+
+def _add_stats(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("stats", help="counts per split, side, gesture; keypoint and depth coverage; boxes")
+    p.add_argument("dir", help="dataset folder")
+    p.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    p.set_defaults(func=_stats)
+
+
+def _preview(args: argparse.Namespace, console: Console) -> int:
+    from data_tools.preview import write_preview
+
+    width, height = write_preview(
+        args.dir, args.out, n=args.n, cols=args.cols, split=args.split, seed=args.seed, size=args.size,
+        depth=args.depth,
+    )
+    _say(console, f"wrote {args.out} ({width}x{height})")
+    return 0
+
+
+def _add_preview(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("preview", help="grid image of samples with boxes, sides and skeletons")
+    p.add_argument("dir", help="dataset folder")
+    p.add_argument("--out", required=True, help="output image, e.g. grid.png")
+    p.add_argument("--n", type=int, default=16, help="number of samples")
+    p.add_argument("--cols", type=int, default=4, help="grid columns")
+    p.add_argument("--split", default=None, help="only samples of this split")
+    p.add_argument("--seed", type=int, default=0, help="sample selection seed")
+    p.add_argument("--size", type=int, default=256, help="tile size, px")
+    p.add_argument("--depth", action="store_true", help="show the colourised depth beside each image")
+    p.set_defaults(func=_preview)
+
+
+def _synth(args: argparse.Namespace, console: Console) -> int:
+    try:
+        from handkit.data.synth import generate_dataset
+    except ImportError as e:  # the module, or generate_dataset in it, is missing
+        if not (e.name or "").startswith("handkit.data.synth"):
+            raise
+        _say(console, "handkit.data.synth is not available in this installation", "red")
+        return 1
+    generate_dataset(args.out, args.n, seed=args.seed, kind=args.kind, image_size=args.size)
+    _say(console, f"wrote {args.n} synthetic {args.kind} samples to {args.out}")
+    return 0
+
+
+def _add_synth(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("synth", help="generate a synthetic dataset")
+    p.add_argument("--out", required=True, help="output dataset folder")
+    p.add_argument("--n", type=int, required=True, help="number of samples")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--kind", choices=("crops", "scenes"), default="crops", help="hand crops or full scenes")
+    p.add_argument("--size", type=int, default=256, help="image size, px")
+    p.set_defaults(func=_synth)
+
+
+SUBCOMMANDS = (_add_validate, _add_stats, _add_preview, _add_synth)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="handkit-data", description="handkit dataset tools")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in SUBCOMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``handkit-data``; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    console = Console()
+    try:
+        return args.func(args, console)
+    except (FileNotFoundError, ValueError) as e:
+        _say(console, f"error: {e}", "red")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

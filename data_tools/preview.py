@@ -1,0 +1,114 @@
+"""Grid image of dataset samples with boxes, side labels, hand and body skeletons (and depth)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from handkit import viz
+from handkit.data.schema import HandDataset, read_dataset
+
+MISSING_COLOR = (60, 60, 60)
+
+
+def load_depth_mm(path: Path, encoding: str | None) -> np.ndarray | None:
+    """Depth image -> float mm (RHD RG8 rule, uint16 mm; 'unknown' returned as stored); None if unreadable."""
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        return None
+    if encoding == "rhd_rg8_5m":
+        # depth_m = (R * 256 + G) / 65535 * 5 (DATASETS.md, RHD); cv2 stores BGR
+        return (raw[..., 2].astype(np.float64) * 256 + raw[..., 1]) / 65535.0 * 5000.0
+    if raw.ndim == 3:
+        raw = raw[..., 0]
+    return raw.astype(np.float64)
+
+
+def _placeholder(width: int, height: int, text: str) -> np.ndarray:
+    img = np.full((max(height, 1), max(width, 1), 3), MISSING_COLOR, np.uint8)
+    return viz.draw_label(img, text, (2, img.shape[0] // 2), (0, 0, 255))
+
+
+def _select(ds: HandDataset, n: int, split: str | None, seed: int) -> np.ndarray:
+    rows = np.arange(len(ds.samples))
+    if split is not None:
+        rows = rows[np.asarray(ds.samples.column("split").to_pylist(), object) == split]
+    if len(rows) == 0:
+        raise ValueError(f"no samples{'' if split is None else f' in split {split!r}'}")
+    rng = np.random.default_rng(seed)
+    return np.sort(rng.choice(rows, size=min(n, len(rows)), replace=False))
+
+
+def _rows_by_sample(tab: pa.Table, sample_ids: list[str]) -> dict[str, list[int]]:
+    """Row indices of ``tab`` for each of ``sample_ids``."""
+    mask = pc.is_in(tab.column("sample_id"), pa.array(sample_ids)).to_numpy(zero_copy_only=False)
+    rows = np.flatnonzero(mask)
+    out: dict[str, list[int]] = {s: [] for s in sample_ids}
+    for r, sid in zip(rows.tolist(), tab.column("sample_id").take(pa.array(rows)).to_pylist()):
+        out[sid].append(r)
+    return out
+
+
+def render_preview(
+    root: str | os.PathLike,
+    *,
+    n: int = 16,
+    cols: int = 4,
+    split: str | None = None,
+    seed: int = 0,
+    size: int = 256,
+    depth: bool = False,
+) -> np.ndarray:
+    """BGR grid of ``n`` random samples, each a ``size`` square (two side by side with ``depth``).
+
+    The grid has min(cols, count) columns and ceil(count / columns) rows of the count drawn samples.
+    """
+    ds = read_dataset(root)
+    chosen = _select(ds, n, split, seed)
+    samples = ds.samples.take(pa.array(chosen)).to_pylist()
+    sample_ids = [s["sample_id"] for s in samples]
+    inst_rows = _rows_by_sample(ds.instances, sample_ids)
+    boxes = ds.array("instances", "bbox_xyxy")
+    kp2d = ds.array("instances", "kp2d")
+    state = ds.array("instances", "kp2d_state")
+    sides = ds.instances.column("hand_side").to_pylist()
+    body_rows = _rows_by_sample(ds.bodies, sample_ids) if ds.bodies is not None else {}
+    thickness = max(1, size // 128)
+
+    tiles = []
+    for s in samples:
+        img = cv2.imread(str(ds.resolve(s["image_path"])), cv2.IMREAD_COLOR)
+        if img is None:
+            img = _placeholder(s["image_width"], s["image_height"], "image missing")
+        tile, scale, offset = viz.letterbox(img, size, size)
+        for r in body_rows.get(s["sample_id"], []):
+            body = ds.bodies.slice(r, 1).to_pylist()[0]
+            pts = np.asarray(body["kp2d"], np.float64).reshape(-1, 2) * scale + offset
+            viz.draw_body(tile, pts, body["kp2d_state"], thickness=thickness, radius=thickness + 1)
+        for r in inst_rows[s["sample_id"]]:
+            viz.draw_hand_instance(
+                tile, boxes[r] * scale + np.tile(offset, 2), sides[r], kp2d[r] * scale + offset, state[r],
+                thickness=thickness,
+            )
+        viz.draw_label(tile, s["sample_id"], (0, size - 1), (30, 30, 30), scale=0.3, text_color=(255, 255, 255))
+        if depth:
+            d = None if s["depth_path"] is None else load_depth_mm(ds.resolve(s["depth_path"]), s["depth_encoding"])
+            d_img = _placeholder(size, size, "no depth") if d is None else viz.colorize_depth(d)
+            tile = np.concatenate([tile, viz.letterbox(d_img, size, size)[0]], axis=1)
+        tiles.append(tile)
+    return viz.grid(tiles, min(cols, len(tiles)))
+
+
+def write_preview(root: str | os.PathLike, out: str | os.PathLike, **kwargs) -> tuple[int, int]:
+    """Render :func:`render_preview` to the image file ``out``; returns its (width, height)."""
+    img = render_preview(root, **kwargs)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), img):
+        raise OSError(f"could not write {out}")
+    return img.shape[1], img.shape[0]

@@ -1,0 +1,185 @@
+"""Write a synthetic RGB-D hand dataset folder in the unified format (:mod:`handkit.data.schema`).
+
+Per sample ``i`` every random draw comes from ``numpy.random.default_rng([seed, i])``, so a sample
+depends only on (seed, i, kind, image_size): the same seed gives byte-identical tables and images,
+and the first n samples of a larger dataset equal a smaller one. The split is the first draw.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+from rich.progress import track
+
+from handkit.data import schema
+from handkit.data.synth.gestures import GESTURE_NAMES, GESTURE_VOCAB
+from handkit.data.synth.render import Frame, render_crop, render_scene
+from handkit.skeleton import BODY_FORMAT
+
+KINDS = ("crops", "scenes")
+#: PNG settings picked for speed (zlib level 1, "up" row filter; Huffman-only for the noisy RGB).
+_PNG_RGB = [
+    cv2.IMWRITE_PNG_COMPRESSION,
+    1,
+    cv2.IMWRITE_PNG_FILTER,
+    cv2.IMWRITE_PNG_FILTER_UP,
+    cv2.IMWRITE_PNG_STRATEGY,
+    cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+]
+_PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+
+
+def _split(u: float, fractions: Sequence[float]) -> str:
+    f = np.asarray(fractions, np.float64)
+    if f.shape != (3,) or (f < 0).any() or f.sum() <= 0:
+        raise ValueError(f"split_fractions must be 3 non-negative numbers, got {fractions!r}")
+    edges = np.cumsum(f / f.sum())
+    return ("train", "val", "test")[min(int(np.searchsorted(edges, u, side="right")), 2)]
+
+
+def _records(
+    frame: Frame, dataset: str, index: int, split: str, kind: str
+) -> tuple[dict, list[dict], dict | None]:
+    sid = f"{dataset}/{index:06d}"
+    name = f"{index:06d}.png"
+    h, w = frame.mask.shape
+    sample = {
+        "sample_id": sid,
+        "dataset": dataset,
+        "split": split,
+        "sequence": None,
+        "frame_index": index,
+        "image_path": f"images/{name}",
+        "image_width": w,
+        "image_height": h,
+        "depth_path": f"depth/{name}",
+        "depth_encoding": "uint16_mm",
+        "depth_width": w,
+        "depth_height": h,
+        "mask_path": f"mask/{name}",
+        "K": frame.K,
+        "K_depth": frame.K,
+        "T_depth_to_color": np.eye(4),
+        "gesture": frame.hands[0].gesture if kind == "crops" else None,
+        "gesture_vocab": GESTURE_VOCAB,
+    }
+    body_id = index if frame.body is not None else None
+    instances = [
+        {
+            "sample_id": sid,
+            "instance_id": k,
+            "hand_side": hand.side,
+            "side_source": "synthetic",
+            "bbox_xyxy": hand.box,
+            "bbox_source": "synthetic",
+            "kp2d": hand.kp2d,
+            "kp2d_state": hand.kp2d_state,
+            "kp3d": hand.kp3d,
+            "kp3d_state": np.where(
+                hand.kp2d_state == schema.STATE_VISIBLE, schema.STATE_VISIBLE, schema.STATE_UNKNOWN_VISIBILITY
+            ).astype(np.uint8),
+            "kp3d_frame": "color_camera",
+            "gesture": hand.gesture,
+            "is_difficult": False,
+            "body_id": body_id,
+        }
+        for k, hand in enumerate(frame.hands)
+    ]
+    body = None
+    if frame.body is not None:
+        body = {
+            "body_id": body_id,
+            "sample_id": sid,
+            "format": BODY_FORMAT,
+            "kp2d": frame.body["kp2d"],
+            "kp2d_state": frame.body["kp2d_state"],
+            "kp3d": frame.body["kp3d"],
+        }
+    return sample, instances, body
+
+
+def render_sample(
+    seed: int,
+    index: int,
+    kind: str = "crops",
+    image_size: int = 256,
+    split_fractions: Sequence[float] = (0.8, 0.1, 0.1),
+) -> tuple[str, Frame]:
+    """Render sample ``index`` of the dataset with ``seed`` -> (split, frame); no files written."""
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    rng = np.random.default_rng([seed, index])
+    split = _split(rng.random(), split_fractions)
+    frame = (render_crop if kind == "crops" else render_scene)(rng, image_size)
+    return split, frame
+
+
+def generate_dataset(
+    out: str | Path,
+    n: int,
+    seed: int = 0,
+    kind: str = "crops",
+    image_size: int = 256,
+    split_fractions: Sequence[float] = (0.8, 0.1, 0.1),
+    progress: bool = True,
+) -> Path:
+    """Generate ``n`` samples of ``kind`` ("crops": one hand per image; "scenes": upper body + two
+    hands, bodies table) as image_size x image_size RGB / uint16 mm depth / label-mask PNGs, and
+    write the dataset folder ``out`` atomically. Returns the folder path.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    if n < 1 or image_size < 32:
+        raise ValueError(f"need n >= 1 and image_size >= 32, got n={n}, image_size={image_size}")
+    _split(0.0, split_fractions)
+    dataset = f"synth_{kind}"
+    samples, instances, bodies = [], [], []
+    with schema.atomic_dataset_dir(out) as tmp:
+        for sub in ("images", "depth", "mask"):
+            (tmp / sub).mkdir()
+        for i in track(range(n), description=f"{dataset} ({n})", disable=not progress):
+            split, frame = render_sample(seed, i, kind, image_size, split_fractions)
+            name = f"{i:06d}.png"
+            cv2.imwrite(str(tmp / "images" / name), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), _PNG_RGB)
+            cv2.imwrite(str(tmp / "depth" / name), frame.depth, _PNG)
+            cv2.imwrite(str(tmp / "mask" / name), frame.mask, _PNG)
+            sample, inst, body = _records(frame, dataset, i, split, kind)
+            samples.append(sample)
+            instances.extend(inst)
+            if body is not None:
+                bodies.append(body)
+        sam = schema.table_from_records("samples", samples)
+        manifest = schema.make_manifest(
+            dataset,
+            sam,
+            image_root=".",
+            generator={
+                "module": "handkit.data.synth",
+                "kind": kind,
+                "seed": seed,
+                "n": n,
+                "image_size": image_size,
+                "split_fractions": list(map(float, split_fractions)),
+            },
+            gesture_vocab=GESTURE_VOCAB,
+            gestures=list(GESTURE_NAMES),
+            mask_labels={"0": "background", "1": "body", "2": "left_hand", "3": "right_hand"},
+            depth={
+                "encoding": "uint16_mm",
+                "background": "random tilted plane 0.2-2 m behind the scene",
+                "invalid": 0,
+            },
+            bbox_convention="tight box of the hand's mask pixels, pixel edges (min - 0.5, max + 0.5) "
+            "clipped to [0, W] x [0, H]",
+        )
+        schema.write_tables(
+            tmp,
+            manifest,
+            sam,
+            schema.table_from_records("instances", instances),
+            schema.table_from_records("bodies", bodies) if kind == "scenes" else None,
+        )
+    return Path(out).resolve()

@@ -1,0 +1,236 @@
+"""Articulated 21-joint hand: adult bone lengths, joint limits and vectorised forward kinematics.
+
+Hand frame (right hand, mm): origin at the wrist, +y distal (wrist -> middle MCP), +x radial (towards
+the thumb), +z palmar (out of the palm). It is right-handed. A left hand is the mirror image
+``x -> -x`` of a right hand (a reflection, not a rotation), so its chirality is truly opposite.
+
+Joint angles, degrees, shape (..., 5, 4), fingers in order thumb, index, middle, ring, little:
+
+- fingers: (MCP flexion, MCP abduction, PIP flexion, DIP flexion); flexion bends towards the palm,
+  abduction > 0 turns the finger towards the thumb side.
+- thumb: (CMC flexion, CMC abduction, MCP flexion, IP flexion); CMC flexion swings the thumb across
+  the palm towards the little finger, CMC abduction > 0 lifts it palmar, away from the palm plane.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Finger base joint positions (thumb CMC, then index..little MCP) in the right-hand frame, mm.
+BASE_POSITIONS = np.array(
+    [
+        [21.0, 24.0, 7.0],
+        [25.0, 86.0, 0.0],
+        [5.0, 90.0, 0.0],
+        [-14.0, 84.0, 0.0],
+        [-31.0, 74.0, 0.0],
+    ]
+)
+#: Bone lengths per finger (base -> 2nd, 2nd -> 3rd, 3rd -> tip), mm, typical adult.
+BONE_LENGTHS = np.array(
+    [
+        [44.0, 32.0, 27.0],  # thumb metacarpal, proximal, distal (+ pulp)
+        [39.0, 23.0, 20.0],  # index proximal, middle, distal
+        [44.0, 27.0, 21.0],
+        [41.0, 26.0, 21.0],
+        [32.0, 19.0, 19.0],
+    ]
+)
+#: Soft-tissue radius at each of the 4 joints of a finger chain (base .. tip), mm.
+JOINT_RADII = np.array(
+    [
+        [13.0, 11.0, 9.8, 8.6],
+        [10.0, 9.0, 8.1, 7.2],
+        [10.3, 9.3, 8.3, 7.5],
+        [9.6, 8.7, 7.8, 7.0],
+        [8.6, 7.8, 7.0, 6.3],
+    ]
+)
+#: Radius at the wrist joint, mm.
+WRIST_RADIUS = 17.0
+
+#: Joint limits, degrees, shape (5, 4, 2) = (finger, angle, [min, max]).
+_FINGER_LIMITS = [[-20.0, 90.0], [-20.0, 20.0], [0.0, 110.0], [0.0, 80.0]]
+JOINT_LIMITS = np.array(
+    [
+        [[-25.0, 50.0], [-15.0, 60.0], [-10.0, 60.0], [-15.0, 80.0]],  # thumb CMC flex, CMC abd, MCP, IP
+        _FINGER_LIMITS,
+        _FINGER_LIMITS,
+        _FINGER_LIMITS,
+        _FINGER_LIMITS,
+    ]
+)
+#: Per-sample isotropic hand scale range (1.0 = the lengths above).
+SCALE_RANGE = (0.8, 1.2)
+
+#: Rest direction of each finger's base bone in the palm plane, degrees towards the thumb side.
+_FINGER_SPLAY = (0.0, 5.0, 0.0, -5.0, -10.0)
+#: Thumb base frame: metacarpal direction 48 deg radial from +y, tilted 15 deg palmar, and the
+#: thumb pronated 75 deg about its own axis so that it flexes across the palm.
+_THUMB_SPLAY, _THUMB_TILT, _THUMB_PRONATION = 48.0, 15.0, -75.0
+
+#: Joint indices of each finger chain (base, 2nd, 3rd, tip), canonical order.
+FINGER_CHAINS = np.array([[1, 2, 3, 4], [5, 6, 7, 8], [9, 10, 11, 12], [13, 14, 15, 16], [17, 18, 19, 20]])
+MIRROR = np.diag([-1.0, 1.0, 1.0])
+
+
+def rot_x(a: np.ndarray) -> np.ndarray:
+    """Rotation about +x by ``a`` rad, (...,) -> (..., 3, 3); maps +y towards +z."""
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([o, z, z, z, c, -s, z, s, c], -1).reshape(*np.shape(a), 3, 3)
+
+
+def rot_y(a: np.ndarray) -> np.ndarray:
+    """Rotation about +y by ``a`` rad, (...,) -> (..., 3, 3); maps +z towards +x."""
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([c, z, s, z, o, z, -s, z, c], -1).reshape(*np.shape(a), 3, 3)
+
+
+def rot_z(a: np.ndarray) -> np.ndarray:
+    """Rotation about +z by ``a`` rad, (...,) -> (..., 3, 3); maps +x towards +y."""
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([c, -s, z, s, c, z, z, z, o], -1).reshape(*np.shape(a), 3, 3)
+
+
+def _base_frames() -> np.ndarray:
+    """(5, 3, 3) rest orientation of each finger's base bone in the hand frame (columns x, y, z)."""
+    frames = [rot_z(np.radians(-s)) for s in _FINGER_SPLAY]
+    frames[0] = (
+        rot_z(np.radians(np.float64(-_THUMB_SPLAY)))
+        @ rot_x(np.radians(np.float64(_THUMB_TILT)))
+        @ rot_y(np.radians(np.float64(_THUMB_PRONATION)))
+    )
+    return np.stack(frames)
+
+
+BASE_FRAMES = _base_frames()
+
+
+def clip_to_limits(angles: np.ndarray) -> np.ndarray:
+    """Clip (..., 5, 4) joint angles in degrees to :data:`JOINT_LIMITS`."""
+    return np.clip(angles, JOINT_LIMITS[..., 0], JOINT_LIMITS[..., 1])
+
+
+def forward_kinematics(
+    angles: np.ndarray, scale: np.ndarray | float = 1.0, side: str = "right"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Joint angles (..., 5, 4) deg -> joints (..., 21, 3) mm and bone frames (..., 5, 3, 3, 3).
+
+    ``scale`` (...,) multiplies every length. ``frames[..., f, k]`` is the orientation (columns
+    lateral, distal, palmar) of bone k of finger f; for ``side="left"`` joints and frames are
+    mirrored (x -> -x), so the frames of a left hand are left-handed.
+    """
+    a = np.radians(np.asarray(angles, np.float64))
+    batch = a.shape[:-2]
+    s = np.broadcast_to(np.asarray(scale, np.float64), batch)[..., None, None]
+    r0 = BASE_FRAMES @ rot_z(-a[..., 1]) @ rot_x(a[..., 0])  # (..., 5, 3, 3) base bone
+    r1 = r0 @ rot_x(a[..., 2])
+    r2 = r1 @ rot_x(a[..., 3])
+    frames = np.stack([r0, r1, r2], -3)  # (..., 5, 3, 3, 3)
+    steps = frames[..., 1] * (BONE_LENGTHS * s)[..., None]  # distal axis * length, (..., 5, 3, 3)
+    base = BASE_POSITIONS * s  # (..., 5, 3)
+    chain = np.concatenate([base[..., None, :], base[..., None, :] + np.cumsum(steps, -2)], -2)
+    joints = np.zeros((*batch, 21, 3))
+    joints[..., FINGER_CHAINS.reshape(-1), :] = chain.reshape(*batch, 20, 3)
+    if side == "left":
+        joints = joints @ MIRROR
+        frames = MIRROR @ frames
+    elif side != "right":
+        raise ValueError(f"side must be 'left' or 'right', got {side!r}")
+    return joints, frames
+
+
+def bone_length_range() -> tuple[np.ndarray, np.ndarray]:
+    """(20,) min and max bone lengths in mm over the scale range, HAND_BONES order."""
+    from handkit.skeleton import HAND_BONES
+
+    nominal, _ = forward_kinematics(np.zeros((5, 4)))
+    lengths = np.array([np.linalg.norm(nominal[c] - nominal[p]) for p, c in HAND_BONES])
+    return lengths * SCALE_RANGE[0], lengths * SCALE_RANGE[1]
+
+
+#: Palm slab in the right-hand frame (mm): a convex outline in the z = 0 plane (wrist radial side,
+#: thenar, index..little MCP, hypothenar, wrist ulnar side), thickened by +-PALM_HALF_THICKNESS
+#: with rounded edges. Metacarpal capsules from roots near the wrist to the MCPs shape the knuckles.
+PALM_OUTLINE = np.array(
+    [
+        [15.0, 6.0, 0.0],
+        [24.0, 30.0, 0.0],
+        [27.0, 84.0, 0.0],
+        [5.0, 91.0, 0.0],
+        [-14.0, 85.0, 0.0],
+        [-31.0, 74.0, 0.0],
+        [-29.0, 40.0, 0.0],
+        [-15.0, 6.0, 0.0],
+    ]
+)
+PALM_HALF_THICKNESS = 11.0
+_METACARPAL_ROOTS = np.array([[11.0, 16.0, 0.0], [2.0, 18.0, 0.0], [-8.0, 17.0, 0.0], [-17.0, 15.0, 0.0]])
+_WRIST_ENDS = np.array([[-13.0, 5.0, 0.0], [13.0, 5.0, 0.0]])
+_WEB_ROOT = np.array([20.0, 54.0, 2.0])
+#: Forearm stub for crops, from the wrist towards -y: (end point, radius at wrist, at end).
+FOREARM_STUB = (np.array([0.0, -120.0, 0.0]), 22.0, 27.0)
+
+PART_SKIN, PART_NAIL = 0, 1
+
+
+def palm_faces(scale: float, side: str) -> np.ndarray:
+    """(2, 8, 3) palmar and dorsal face polygons of the palm slab in the hand frame, mm."""
+    m = MIRROR if side == "left" else np.eye(3)
+    outline = PALM_OUTLINE * scale @ m
+    off = np.array([0.0, 0.0, PALM_HALF_THICKNESS * scale])
+    return np.stack([outline + off, outline - off])
+
+
+def hand_capsules(
+    joints: np.ndarray, frames: np.ndarray, scale: float, side: str, detail: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Tapered capsules of one hand in its own frame -> (A (n, 3), B (n, 3), rA (n,), rB (n,), part (n,)).
+
+    Fingers, nails, metacarpals, the rounded rim of the palm slab (see :func:`palm_faces`), the
+    thumb web and the wrist.
+
+    ``joints`` (21, 3), ``frames`` (5, 3, 3, 3) from :func:`forward_kinematics` for ``side``; radii
+    in mm scaled by ``scale``; part is :data:`PART_SKIN` or :data:`PART_NAIL`. ``detail=False``
+    leaves out nails and metacarpal knuckles (for hands only a few dozen pixels tall).
+    """
+    m = MIRROR if side == "left" else np.eye(3)
+    radii = JOINT_RADII * scale
+    a, b, ra, rb, part = [], [], [], [], []
+
+    def add(p, q, rp, rq, kind=PART_SKIN):
+        a.append(p), b.append(q), ra.append(rp), rb.append(rq), part.append(kind)
+
+    for f in range(5):
+        ch = FINGER_CHAINS[f]
+        for k in range(3):
+            p, q = joints[ch[k]], joints[ch[k + 1]]
+            if k == 2:  # pull the distal capsule back so its round end touches the tip joint
+                q = q - frames[f, 2][:, 1] * radii[f, 3]
+            add(p, q, radii[f, k], radii[f, k + 1])
+        if not detail:
+            continue
+        dorsal = -frames[f, 2][:, 2]
+        dip, tip = joints[ch[2]], joints[ch[3]]
+        rn = 0.5 * radii[f, 3]
+        add(
+            dip + 0.4 * (tip - dip) + dorsal * 0.6 * radii[f, 3],
+            tip - frames[f, 2][:, 1] * 1.3 * radii[f, 3] + dorsal * 0.55 * radii[f, 3],
+            rn,
+            rn,
+            PART_NAIL,
+        )
+    roots = _METACARPAL_ROOTS * scale @ m
+    ht = PALM_HALF_THICKNESS * scale
+    for i in range(4 if detail else 0):
+        add(roots[i], joints[FINGER_CHAINS[i + 1, 0]], ht, radii[i + 1, 0])
+    outline = PALM_OUTLINE * scale @ m
+    for p, q in zip(outline, np.roll(outline, -1, 0)):
+        add(p, q, ht, ht)
+    add(_WEB_ROOT * scale @ m, joints[2], 8.0 * scale, 8.0 * scale)
+    wr = _WRIST_ENDS * scale @ m
+    add(wr[0], wr[1], WRIST_RADIUS * scale, WRIST_RADIUS * scale)
+    return np.array(a), np.array(b), np.array(ra), np.array(rb), np.array(part)

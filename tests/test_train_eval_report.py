@@ -1,0 +1,66 @@
+"""The train -> resume -> eval -> report path on a tiny synthetic set (a few steps each)."""
+
+import json
+
+from handkit.cli.eval import evaluate
+from handkit.cli.report import main as report_main
+from handkit.cli.train import train
+from handkit.metrics.record import read_metrics
+from tests.conftest import compose_config
+
+TINY = [
+    "preset=cpu",
+    "data.input_size=32",
+    "data.batch_size=4",
+    "model.channels=8",
+    "model.part_channels=8",
+    "model.fc_hidden=16",
+    "model.hourglass_depth=2",
+    "logger=csv",
+    "trainer.val_check_interval=2",
+]
+
+
+def test_train_resume_eval_report(tmp_path, synth_crops):
+    runs = {}
+    for exp in ["pose3d_baseline", "pose3d_full"]:
+        out = tmp_path / exp
+        cfg = compose_config("train", [f"experiment={exp}", f"data.root={synth_crops}", "trainer.max_steps=4", *TINY], out)
+        rec = train(cfg)
+        runs[exp] = out
+        saved = read_metrics(out)
+        assert saved["experiment"] == exp and saved["summary"]["global_step"] == 4
+        for stage in ("val", "test", "test/mean_pose"):
+            m = saved["metrics"][stage]
+            assert 0.0 <= m["auc_20_50"] <= 1.0 and m["mean_epe_mm"] > 0
+        assert len(saved["curves"]["test"]["pck_curve"]) == len(saved["curves"]["test"]["thresholds_mm"])
+        assert (out / "config.yaml").is_file() and (out / "checkpoints" / "last.ckpt").is_file()
+        assert (out / "csv" / "metrics.csv").is_file()
+        assert rec["metrics"] == saved["metrics"]
+
+    # resume: two more steps from the last checkpoint
+    out = tmp_path / "resumed"
+    ckpt = runs["pose3d_full"] / "checkpoints" / "last.ckpt"
+    cfg = compose_config(
+        "train",
+        ["experiment=pose3d_full", f"data.root={synth_crops}", "trainer.max_steps=6", f"ckpt_path={ckpt}", *TINY],
+        out,
+    )
+    assert train(cfg)["summary"]["global_step"] == 6
+
+    # evaluation of a checkpoint writes the same metrics file
+    out = tmp_path / "eval"
+    cfg = compose_config("eval", [f"ckpt_path={ckpt}", "split=val"], out)
+    rec = evaluate(cfg)
+    assert read_metrics(out)["metrics"]["val"]["auc_20_50"] == rec["metrics"]["val"]["auc_20_50"]
+
+    # comparison table over the two runs
+    rep = tmp_path / "reports"
+    assert report_main(["ablation", str(runs["pose3d_baseline"]), str(runs["pose3d_full"]), "--out", str(rep)]) == 0
+    md = (rep / "pose3d_ablation.md").read_text()
+    assert "0.893" in md and "0.955" in md and "mean pose" in md
+    assert (rep / "pose3d_ablation.png").stat().st_size > 1000
+    assert (rep / "pose3d_ablation.tex").read_text().startswith("\\begin{table}")
+    rows = (rep / "pose3d_ablation.csv").read_text().splitlines()
+    assert len(rows) == 1 + 3  # header, two runs, mean pose
+    json.dumps(rec)

@@ -1,0 +1,288 @@
+"""validate_dataset on a tiny hand-built dataset and on one corruption at a time."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from handkit.data import schema
+from handkit.data.validate import Violation, validate_dataset
+from handkit.skeleton import BODY_FORMAT, NUM_BODY_KEYPOINTS, NUM_HAND_JOINTS
+
+W, H = 64, 48
+K = np.array([[60.0, 0.0, 31.5], [0.0, 62.0, 23.5], [0.0, 0.0, 1.0]])
+SPLITS = ("train", "train", "train", "val")
+
+
+def project(kp3d: np.ndarray) -> np.ndarray:
+    p = kp3d @ K.T
+    return p[:, :2] / p[:, 2:3]
+
+
+def make_records(seed: int = 0) -> tuple[list[dict], list[dict], list[dict]]:
+    """Four samples (train x3, val), two hands each with exact kp2d = K kp3d / z, one body each."""
+    rng = np.random.default_rng(seed)
+    samples, instances, bodies = [], [], []
+    for i, split in enumerate(SPLITS):
+        sid = f"tiny/{i:06d}"
+        samples.append(
+            dict(
+                sample_id=sid, dataset="tiny", split=split, image_path=f"rgb/{i:06d}.png",
+                image_width=W, image_height=H, depth_path=f"depth/{i:06d}.png", depth_encoding="uint16_mm",
+                depth_width=W, depth_height=H, mask_path=f"mask/{i:06d}.png", K=K,
+                gesture="open" if i % 2 else "fist",
+            )
+        )
+        for j, side in enumerate(("left", "right")):
+            centre = np.array([-40.0 if side == "left" else 40.0, 0.0, 400.0])
+            kp3d = (centre + rng.uniform(-25, 25, (NUM_HAND_JOINTS, 3))).astype(np.float32)
+            kp2d = project(kp3d.astype(np.float64)).astype(np.float32)
+            state = np.full(NUM_HAND_JOINTS, 2, np.uint8)
+            if j == 1:
+                state[15:] = 0  # ring and little fingers not annotated on the right hand
+            box = [*kp2d[state > 0].min(axis=0), *kp2d[state > 0].max(axis=0)]
+            instances.append(
+                dict(
+                    sample_id=sid, instance_id=j, hand_side=side, side_source="synthetic",
+                    bbox_xyxy=box, bbox_source="keypoint_extent", kp2d=kp2d, kp2d_state=state,
+                    kp3d=kp3d, kp3d_state=state, kp3d_frame="color_camera", body_id=i,
+                )
+            )
+        body = rng.uniform([5, 5], [W - 5, H - 5], (NUM_BODY_KEYPOINTS, 2)).astype(np.float32)
+        bodies.append(
+            dict(
+                body_id=i, sample_id=sid, format=BODY_FORMAT, kp2d=body,
+                kp2d_state=np.full(NUM_BODY_KEYPOINTS, 2, np.uint8),
+            )
+        )
+    # one hand without keypoints
+    instances.append(
+        dict(
+            sample_id="tiny/000003", instance_id=2, hand_side="unknown", side_source="none",
+            bbox_xyxy=[1, 2, 10, 12], bbox_source="annotation",
+        )
+    )
+    return samples, instances, bodies
+
+
+def write_dataset(root: Path, samples, instances, bodies=None, **manifest_edits) -> Path:
+    """Write tables, manifest and small PNGs (RGB, uint16 depth, mask) for every sample."""
+    sample_tab = schema.table_from_records("samples", samples)
+    with schema.atomic_dataset_dir(root) as tmp:
+        for s in samples:
+            for key, img in (
+                ("image_path", np.full((H, W, 3), 90, np.uint8)),
+                ("depth_path", np.full((H, W), 400, np.uint16)),
+                ("mask_path", np.zeros((H, W), np.uint8)),
+            ):
+                path = tmp / s[key]
+                path.parent.mkdir(parents=True, exist_ok=True)
+                cv2.imwrite(str(path), img)
+        manifest = schema.make_manifest("tiny", sample_tab)
+        manifest.update(manifest_edits)
+        schema.write_tables(
+            tmp, manifest, sample_tab, schema.table_from_records("instances", instances),
+            None if bodies is None else schema.table_from_records("bodies", bodies),
+        )
+    return root
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> Path:
+    return write_dataset(tmp_path / "tiny", *make_records())
+
+
+def only(violations: list[Violation]) -> Violation:
+    assert len(violations) == 1, [str(v) for v in violations]
+    return violations[0]
+
+
+def rewrite_column(path: Path, name: str, array: pa.Array) -> None:
+    tab = pq.read_table(path)
+    pq.write_table(tab.set_column(tab.column_names.index(name), name, array), path)
+
+
+def test_valid_dataset_has_no_violations(tiny: Path):
+    assert validate_dataset(tiny) == []
+
+
+def test_missing_image_file(tiny: Path):
+    (tiny / "rgb" / "000002.png").unlink()
+    v = only(validate_dataset(tiny))
+    assert (v.table, v.sample_id, v.column) == ("samples", "tiny/000002", "image_path")
+    assert validate_dataset(tiny, check_files=False) == []
+
+
+def test_image_root_resolves_files(tmp_path: Path):
+    samples, instances, bodies = make_records()
+    root = write_dataset(tmp_path / "ds", samples, instances, bodies, image_root="images")
+    assert {v.column for v in validate_dataset(root)} == {"image_path", "depth_path", "mask_path"}
+    (root / "images").mkdir()
+    for sub in ("rgb", "depth", "mask"):
+        (root / sub).rename(root / "images" / sub)
+    assert validate_dataset(root) == []
+
+
+def test_wrong_dtypes(tiny: Path):
+    inst = pq.read_table(tiny / "instances.parquet")
+    rewrite_column(tiny / "instances.parquet", "kp2d", inst.column("kp2d").cast(pa.list_(pa.float64(), 42)))
+    samples = pq.read_table(tiny / "samples.parquet")
+    rewrite_column(tiny / "samples.parquet", "image_width", samples.column("image_width").cast(pa.string()))
+    found = {(v.table, v.column) for v in validate_dataset(tiny)}
+    assert found == {("instances", "kp2d"), ("samples", "image_width")}
+    assert all("dtype" in str(v) for v in validate_dataset(tiny))
+
+
+def test_missing_and_extra_columns(tiny: Path):
+    tab = pq.read_table(tiny / "instances.parquet")
+    tab = tab.drop_columns(["owner"]).append_column("score", pa.array([1.0] * len(tab)))
+    pq.write_table(tab, tiny / "instances.parquet")
+    messages = sorted(str(v) for v in validate_dataset(tiny))
+    assert messages == ["instances.owner: column missing", "instances.score: column not in the schema"]
+
+
+def test_reprojection_mismatch(tmp_path: Path):
+    samples, instances, bodies = make_records()
+    instances[3]["kp2d"][6] += [5.0, 0.0]
+    v = only(validate_dataset(write_dataset(tmp_path / "ds", samples, instances, bodies)))
+    assert (v.table, v.sample_id, v.instance_id, v.column) == ("instances", "tiny/000001", 1, "kp2d")
+    assert str(v).startswith("instances[sample=tiny/000001, instance=1].kp2d: reprojection error 5.0 px > 1 px")
+    assert "index_pip" in str(v)
+    assert validate_dataset(tmp_path / "ds", reproj_tol_px=6.0) == []
+
+
+def test_reprojection_ignores_unannotated_joints_and_relative_frames(tmp_path: Path):
+    samples, instances, bodies = make_records()
+    instances[1]["kp2d"][18] += [9.0, 9.0]  # state 0 joint
+    instances[2]["kp2d"][0] += [9.0, 9.0]
+    instances[2]["kp3d_frame"] = "root_relative_normalized"
+    assert validate_dataset(write_dataset(tmp_path / "ds", samples, instances, bodies)) == []
+
+
+def test_box_outside_image(tmp_path: Path):
+    samples, instances, bodies = make_records()
+    instances[4]["bbox_xyxy"] = [10, 10, W + 10, 20]
+    instances[5]["bbox_xyxy"] = [30, 10, 20, 20]
+    found = {(v.sample_id, v.instance_id, v.column) for v in validate_dataset(
+        write_dataset(tmp_path / "ds", samples, instances, bodies)
+    )}
+    assert found == {("tiny/000002", 0, "bbox_xyxy"), ("tiny/000002", 1, "bbox_xyxy")}
+
+
+def test_state_inconsistency(tmp_path: Path):
+    samples, instances, bodies = make_records()
+    instances[8]["kp3d"] = None  # states stay 2: kp3d null but annotated
+    instances[8]["kp3d_state"] = np.full(NUM_HAND_JOINTS, 2, np.uint8)
+    instances[0]["kp2d"][4] = np.nan  # annotated joint without a value
+    instances[2]["kp2d_state"] = np.full(NUM_HAND_JOINTS, 7, np.uint8)
+    found = {(v.sample_id, v.instance_id, v.column) for v in validate_dataset(
+        write_dataset(tmp_path / "ds", samples, instances, bodies)
+    )}
+    assert found == {
+        ("tiny/000003", 2, "kp3d_state"),
+        ("tiny/000000", 0, "kp2d"),
+        ("tiny/000001", 0, "kp2d_state"),
+    }
+
+
+def test_unknown_side_and_sources(tmp_path: Path):
+    samples, instances, bodies = make_records()
+    instances[1]["hand_side"] = "middle"
+    instances[2]["side_source"] = "guess"
+    samples[3]["depth_encoding"] = "png"
+    found = {(v.table, v.sample_id, v.column) for v in validate_dataset(
+        write_dataset(tmp_path / "ds", samples, instances, bodies)
+    )}
+    assert found == {
+        ("instances", "tiny/000000", "hand_side"),
+        ("instances", "tiny/000001", "side_source"),
+        ("samples", "tiny/000003", "depth_encoding"),
+    }
+
+
+def test_duplicate_sample_id_and_dangling_references(tmp_path: Path):
+    samples, instances, bodies = make_records()
+    samples[2]["sample_id"] = "tiny/000001"
+    bodies[0]["sample_id"] = "tiny/999999"
+    found = {(v.table, v.sample_id, v.column) for v in validate_dataset(
+        write_dataset(tmp_path / "ds", samples, instances, bodies)
+    )}
+    assert found == {
+        ("samples", "tiny/000001", "sample_id"),
+        ("instances", "tiny/000002", "sample_id"),
+        ("bodies", "tiny/000002", "sample_id"),
+        ("bodies", "tiny/999999", "sample_id"),
+    }
+
+
+def test_manifest_split_counts_and_version(tmp_path: Path):
+    samples, instances, bodies = make_records()
+    root = write_dataset(tmp_path / "ds", samples, instances, bodies, splits={"train": 4}, format_version="0.9")
+    found = {(v.table, v.column) for v in validate_dataset(root)}
+    assert found == {("manifest", "splits"), ("manifest", "format_version")}
+    (root / "manifest.json").write_text("{not json")
+    assert [v.table for v in validate_dataset(root)] == ["manifest"]
+    manifest = schema.make_manifest("tiny", schema.table_from_records("samples", samples))
+    del manifest["image_root"]
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    assert [(v.table, v.column) for v in validate_dataset(root)] == [("manifest", "image_root")]
+
+
+def test_body_lengths(tmp_path: Path):
+    samples, instances, bodies = make_records()
+    bodies[1]["kp2d"] = bodies[1]["kp2d"][:7]
+    v = only(validate_dataset(write_dataset(tmp_path / "ds", samples, instances, bodies)))
+    assert (v.table, v.sample_id, v.instance_id, v.column) == ("bodies", "tiny/000001", 1, "kp2d")
+    assert str(v).startswith("bodies[sample=tiny/000001, body=1].kp2d:")
+
+
+def test_one_bad_hand_among_thousands_is_named(tmp_path: Path):
+    """One bad reprojection among 4000 hands is found and named (speed: benchmarks/bench_validate.py)."""
+    n_samples, per = 1_000, 4
+    rng = np.random.default_rng(0)
+    kp3d = rng.uniform([-50, -40, 300], [50, 40, 500], (n_samples * per, NUM_HAND_JOINTS, 3))
+    proj = kp3d @ K.T
+    kp2d = proj[..., :2] / proj[..., 2:3]
+    kp2d[777, 3] += 4.0
+    sids = [f"big/{i:06d}" for i in range(n_samples)]
+    samples = schema.table_from_records("samples", [
+        dict(sample_id=s, dataset="big", split="train", image_path="x.png", image_width=W, image_height=H, K=K)
+        for s in sids
+    ])
+    n = n_samples * per
+    box = np.tile(np.array([[1, 1, 20, 20]], np.float32), (n, 1))
+    state = np.full((n, NUM_HAND_JOINTS), 2, np.uint8)
+
+    def fixed(a: np.ndarray, dtype) -> pa.Array:
+        flat = a.reshape(len(a), -1)
+        return pa.FixedSizeListArray.from_arrays(pa.array(flat.reshape(-1).astype(dtype)), flat.shape[1])
+
+    cols = {
+        "sample_id": pa.array(np.repeat(sids, per)),
+        "instance_id": pa.array(np.tile(np.arange(per), n_samples).astype(np.int16)),
+        "hand_side": pa.array(["left"] * n),
+        "side_source": pa.array(["synthetic"] * n),
+        "bbox_xyxy": fixed(box, np.float32),
+        "bbox_source": pa.array(["synthetic"] * n),
+        "kp2d": fixed(kp2d, np.float32),
+        "kp2d_state": fixed(state, np.uint8),
+        "kp3d": fixed(kp3d, np.float32),
+        "kp3d_state": fixed(state, np.uint8),
+        "is_difficult": pa.array(np.zeros(n, bool)),
+    }
+    arrays = [
+        cols[c.name].cast(c.arrow_type) if c.name in cols else pa.nulls(n, c.arrow_type)
+        for c in schema.COLUMNS["instances"]
+    ]
+    instances = pa.Table.from_arrays(arrays, schema=schema.arrow_schema("instances"))
+    root = tmp_path / "big"
+    with schema.atomic_dataset_dir(root) as tmp:
+        schema.write_tables(tmp, schema.make_manifest("big", samples), samples, instances)
+    violations = validate_dataset(root, check_files=False)
+    assert [(v.sample_id, v.instance_id, v.column) for v in violations] == [(sids[777 // per], 777 % per, "kp2d")]
