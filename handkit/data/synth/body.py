@@ -20,12 +20,12 @@ UPPER_ARM_MM, FOREARM_MM = 290.0, 255.0
 _TOP_Y, _BOTTOM_Y = -250.0, 500.0
 WRIST_INDEX = {"left": 6, "right": 7}
 _SIGN = {"left": 1.0, "right": -1.0}
-#: Tissue radius at each keypoint (mm) for the visibility test.
 #: Torso slab: convex outline (shoulders to hips) in the z = 20 mm plane, +-80 mm thick, rounded rim.
 _TORSO_OUTLINE = np.array(
     [[150.0, 40.0, 20.0], [-150.0, 40.0, 20.0], [-125.0, 470.0, 20.0], [125.0, 470.0, 20.0]]
 )
 TORSO_HALF_THICKNESS = 80.0
+#: Tissue radius at each keypoint (mm) for the visibility test.
 KEYPOINT_RADII = np.array([15.0, 42.0, 58.0, 58.0, 40.0, 40.0, 28.0, 28.0, 70.0, 70.0])
 
 

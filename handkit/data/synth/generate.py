@@ -3,6 +3,10 @@
 Per sample ``i`` every random draw comes from ``numpy.random.default_rng([seed, i])``, so a sample
 depends only on (seed, i, kind, image_size): the same seed gives byte-identical tables and images,
 and the first n samples of a larger dataset equal a smaller one. The split is the first draw.
+
+Labels: kp2d is the exact pinhole projection of kp3d (colour camera, mm); kp2d_state 2 where the
+z-buffer shows the joint's own hand at its surface depth, else 1 (occluded or outside the image);
+kp3d_state 2 where kp2d_state is 2, else 3. Boxes are the tight extent of the hand's mask pixels.
 """
 
 from __future__ import annotations

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from handkit.skeleton import HAND_BONES
+
 #: Finger base joint positions (thumb CMC, then index..little MCP) in the right-hand frame, mm.
 BASE_POSITIONS = np.array(
     [
@@ -99,9 +101,9 @@ def _base_frames() -> np.ndarray:
     """(5, 3, 3) rest orientation of each finger's base bone in the hand frame (columns x, y, z)."""
     frames = [rot_z(np.radians(-s)) for s in _FINGER_SPLAY]
     frames[0] = (
-        rot_z(np.radians(np.float64(-_THUMB_SPLAY)))
-        @ rot_x(np.radians(np.float64(_THUMB_TILT)))
-        @ rot_y(np.radians(np.float64(_THUMB_PRONATION)))
+        rot_z(np.radians(-_THUMB_SPLAY))
+        @ rot_x(np.radians(_THUMB_TILT))
+        @ rot_y(np.radians(_THUMB_PRONATION))
     )
     return np.stack(frames)
 
@@ -145,8 +147,6 @@ def forward_kinematics(
 
 def bone_length_range() -> tuple[np.ndarray, np.ndarray]:
     """(20,) min and max bone lengths in mm over the scale range, HAND_BONES order."""
-    from handkit.skeleton import HAND_BONES
-
     nominal, _ = forward_kinematics(np.zeros((5, 4)))
     lengths = np.array([np.linalg.norm(nominal[c] - nominal[p]) for p, c in HAND_BONES])
     return lengths * SCALE_RANGE[0], lengths * SCALE_RANGE[1]
@@ -154,7 +154,7 @@ def bone_length_range() -> tuple[np.ndarray, np.ndarray]:
 
 #: Palm slab in the right-hand frame (mm): a convex outline in the z = 0 plane (wrist radial side,
 #: thenar, index..little MCP, hypothenar, wrist ulnar side), thickened by +-PALM_HALF_THICKNESS
-#: with rounded edges. Metacarpal capsules from roots near the wrist to the MCPs shape the knuckles.
+#: with rounded edges.
 PALM_OUTLINE = np.array(
     [
         [15.0, 6.0, 0.0],
@@ -168,7 +168,6 @@ PALM_OUTLINE = np.array(
     ]
 )
 PALM_HALF_THICKNESS = 11.0
-_METACARPAL_ROOTS = np.array([[11.0, 16.0, 0.0], [2.0, 18.0, 0.0], [-8.0, 17.0, 0.0], [-17.0, 15.0, 0.0]])
 _WRIST_ENDS = np.array([[-13.0, 5.0, 0.0], [13.0, 5.0, 0.0]])
 _WEB_ROOT = np.array([20.0, 54.0, 2.0])
 #: Forearm stub for crops, from the wrist towards -y: (end point, radius at wrist, at end).
@@ -190,12 +189,12 @@ def hand_capsules(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Tapered capsules of one hand in its own frame -> (A (n, 3), B (n, 3), rA (n,), rB (n,), part (n,)).
 
-    Fingers, nails, metacarpals, the rounded rim of the palm slab (see :func:`palm_faces`), the
+    Fingers, nails, the rounded rim of the palm slab (see :func:`palm_faces`), the
     thumb web and the wrist.
 
     ``joints`` (21, 3), ``frames`` (5, 3, 3, 3) from :func:`forward_kinematics` for ``side``; radii
     in mm scaled by ``scale``; part is :data:`PART_SKIN` or :data:`PART_NAIL`. ``detail=False``
-    leaves out nails and metacarpal knuckles (for hands only a few dozen pixels tall).
+    leaves out the nails (for hands only a few dozen pixels tall).
     """
     m = MIRROR if side == "left" else np.eye(3)
     radii = JOINT_RADII * scale
@@ -223,10 +222,7 @@ def hand_capsules(
             rn,
             PART_NAIL,
         )
-    roots = _METACARPAL_ROOTS * scale @ m
     ht = PALM_HALF_THICKNESS * scale
-    for i in range(4 if detail else 0):
-        add(roots[i], joints[FINGER_CHAINS[i + 1, 0]], ht, radii[i + 1, 0])
     outline = PALM_OUTLINE * scale @ m
     for p, q in zip(outline, np.roll(outline, -1, 0)):
         add(p, q, ht, ht)

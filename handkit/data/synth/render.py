@@ -1,10 +1,12 @@
 """Capsule z-buffer renderer and the two frame compositions (hand crops, upper-body scenes).
 
-Geometry is a list of tapered capsules in the camera frame (mm; x right, y down, z forward),
-rasterised in screen space: per capsule only the pixels of its projected bounding box are
-evaluated, vectorised with numpy. A pixel's surface depth is the axis depth minus the capsule's
-half-thickness there; the normal comes from the screen-space offset to the axis (Lambert + a
-Blinn specular term). Outputs per frame:
+Geometry is tapered capsules (bones, limbs, head) plus flat convex polygons (the faces of the palm
+and torso slabs) in the camera frame (mm; x right, y down, z forward), rasterised with a z-buffer:
+per primitive only the pixels of its projected bounding box are evaluated, vectorised with numpy
+(cv2 fills the polygons). A capsule pixel's depth is the axis depth minus the capsule's
+half-thickness there, its normal comes from the screen-space offset to the axis; a polygon pixel's
+depth is the ray / plane intersection. Shading: Lambert + ambient + a Blinn specular term, one
+random light. Outputs per frame:
 
 - RGB uint8 (H, W, 3), shaded skin/clothes over a random background, slightly blurred + noise.
 - depth uint16 mm (``uint16_mm``): the rendered surfaces, and behind them a random tilted
@@ -246,8 +248,8 @@ def background(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
     u = g[None, :] * np.cos(ang) + g[:, None] * np.sin(ang)
     u = (u - u.min()) / max(u.max() - u.min(), 1e-6)
     low = c0 + u[..., None] * (c1 - c0) + rng.uniform(-1, 1, (cells, cells, 3)) * rng.uniform(10, 60)
-    img = cv2.resize(low.astype(np.float32), (width, height), interpolation=cv2.INTER_CUBIC)
-    img = cv2.convertScaleAbs(np.maximum(img, 0))  # saturating cast to uint8
+    low = np.clip(low, 0, 255).astype(np.uint8)
+    img = cv2.resize(low, (width, height), interpolation=cv2.INTER_LINEAR)
     for _ in range(int(rng.integers(0, 7))):
         col = tuple(int(c) for c in rng.integers(0, 256, 3))
         x, y = int(rng.integers(0, width)), int(rng.integers(0, height))
@@ -395,7 +397,7 @@ def render_crop(rng: np.random.Generator, size: int) -> Frame:
     pts = np.concatenate([joints, geometry[0][0], geometry[0][1]]) @ R.T
     lo, hi = pts.min(0) - 10 * scale, pts.max(0) + 10 * scale
     extent = max(hi[0] - lo[0], hi[1] - lo[1])
-    z = K[0, 0] * extent / (size * rng.uniform(0.55, 0.8)) + (hi[2] - lo[2]) / 2
+    z = K[0, 0] * extent / (size * rng.uniform(0.7, 0.95)) + (hi[2] - lo[2]) / 2
     centre = (lo + hi) / 2
     du, dv = rng.uniform(-0.06, 0.06, 2) * size
     t = np.array([du * z / K[0, 0] - centre[0], dv * z / K[1, 1] - centre[1], z - centre[2]])
@@ -414,8 +416,10 @@ def render_crop(rng: np.random.Generator, size: int) -> Frame:
 def render_scene(rng: np.random.Generator, size: int, max_tries: int = 20) -> Frame:
     """An upper body with both hands gesturing in a size x size image.
 
-    Resampled until both hands show >= 30 mask pixels and both wrists project inside the image.
+    Resampled until both wrists project inside the image and both hands show at least 30 mask
+    pixels (scaled with the image area, at least 6).
     """
+    min_pixels = max(6, round(30 * (size / 256) ** 2))
     for _ in range(max_tries):
         K = random_intrinsics(rng, size, size, (0.8, 1.3))
         body = body_model.sample_upper_body(rng, K, size, size)
@@ -429,13 +433,13 @@ def render_scene(rng: np.random.Generator, size: int, max_tries: int = 20) -> Fr
         for side in ("left", "right"):
             scale = float(np.clip(body["scale"] * rng.uniform(0.92, 1.08), *hm.SCALE_RANGE))
             R, wrist = body["hand_rotation"][side], body["kp3d"][body_model.WRIST_INDEX[side]]
-            detail = K[0, 0] * 190.0 * scale / wrist[2] > 60  # nails and knuckles only if > 60 px long
+            detail = K[0, 0] * 190.0 * scale / wrist[2] > 60  # nails only on hands > 60 px long
             gesture, joints, geometry = posed_hand(rng, side, scale, detail)
             _add_hand(caps, geometry, R, wrist, skin, SIDE_LABELS[side])
             posed[side] = (gesture, joints @ R.T + wrist, scale)
         rgb, depth, mask, zbuf = compose(rng, caps, K, size, size)
         hands = [_finish_hand(side, g, kp3d, s, K, zbuf, mask) for side, (g, kp3d, s) in posed.items()]
-        if all(h is not None and (mask == SIDE_LABELS[h.side]).sum() >= 30 for h in hands):
+        if all(h is not None and (mask == SIDE_LABELS[h.side]).sum() >= min_pixels for h in hands):
             kp2d = project(body["kp3d"], K)
             state = joint_states(
                 kp2d,
