@@ -10,6 +10,7 @@ crop_enlarge: 1.2
 root_joint: middle_mcp
 scale_bone: middle_mcp_pip
 cache_images: false
+canonical_side: right    # mirror left hands into right hands (null: keep both sides)
 augment:
   hflip: 0.0
   scale: 0.1

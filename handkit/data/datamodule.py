@@ -18,7 +18,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from handkit.data.codecs import gaussian_heatmaps, to_heatmap_coords
 from handkit.data.schema import HandDataset, column_array, read_dataset
-from handkit.data.transforms import AugmentConfig, apply_pipeline, build_pipeline, crop_hand, to_tensor_image
+from handkit.data.transforms import AugmentConfig, apply_pipeline, build_pipeline, crop_hand, mirror_crop, to_tensor_image
 from handkit.geometry import normalize_root_relative
 from handkit.skeleton import NUM_HAND_JOINTS, REFERENCE_BONES, ROOT_JOINTS, SIDE_SWAP, SIDES
 
@@ -49,6 +49,9 @@ class Pose3DDataset(Dataset):
     Item keys: ``image`` (3, S, S) float32; ``heatmaps`` (21, S/stride, S/stride); ``joints3d``
     (21, 3) root-relative / scale-bone units; ``joint_valid`` (21,) bool; ``kp3d_mm`` (21, 3);
     ``root_mm`` (3,); ``scale_mm`` (); ``side`` index into skeleton.SIDES (after any flip).
+
+    ``canonical_side="right"`` mirrors every left hand (crop and 3D x) into a right hand before
+    augmentation, as FreiHAND-style single-side training does; ``None`` keeps both sides.
     """
 
     def __init__(
@@ -63,6 +66,7 @@ class Pose3DDataset(Dataset):
         scale_bone: str,
         augment: AugmentConfig | None,
         cache_images: bool,
+        canonical_side: str | None,
     ):
         self.ds = ds
         samples = ds.samples
@@ -89,6 +93,7 @@ class Pose3DDataset(Dataset):
         self.crop_enlarge = crop_enlarge
         self.root_joint = root_joint
         self.scale_bone = scale_bone
+        self.canonical_side = canonical_side
         self.pipeline = build_pipeline(augment)
         self.cache: dict[int, tuple[np.ndarray, np.ndarray]] | None = {} if cache_images else None
 
@@ -106,12 +111,16 @@ class Pose3DDataset(Dataset):
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         crop, kp = self._crop(i)
-        out, flipped = apply_pipeline(self.pipeline, crop, kp)
         kp3d = self.kp3d[i].copy()
-        side = int(self.sides[i])
+        side = SIDES[self.sides[i]]
+        if self.canonical_side and side == SIDE_SWAP[self.canonical_side]:
+            crop, kp = mirror_crop(crop, kp)
+            kp3d[:, 0] *= -1.0
+            side = self.canonical_side
+        out, flipped = apply_pipeline(self.pipeline, crop, kp)
         if flipped:
             kp3d[:, 0] *= -1.0
-            side = SIDES.index(SIDE_SWAP[SIDES[side]])
+            side = SIDE_SWAP[side]
         joints3d, root_mm, scale_mm = normalize_root_relative(kp3d, ROOT_JOINTS[self.root_joint], REFERENCE_BONES[self.scale_bone])
         hm_size = self.input_size // self.stride
         hm_pts = to_heatmap_coords(out["keypoints"], self.stride)
@@ -125,7 +134,7 @@ class Pose3DDataset(Dataset):
             "kp3d_mm": kp3d.astype(np.float32),
             "root_mm": root_mm.reshape(3).astype(np.float32),
             "scale_mm": np.float32(scale_mm.item()),
-            "side": side,
+            "side": SIDES.index(side),
         }
 
 
@@ -153,6 +162,7 @@ class Pose3DDataModule(L.LightningDataModule):
         augment: dict[str, float] | None = None,
         splits: dict[str, str] | None = None,
         cache_images: bool = False,
+        canonical_side: str | None = "right",
         synth: dict[str, Any] | None = None,
     ):
         super().__init__()
@@ -167,8 +177,9 @@ class Pose3DDataModule(L.LightningDataModule):
             root_joint=root_joint,
             scale_bone=scale_bone,
             cache_images=cache_images,
+            canonical_side=canonical_side,
         )
-        self.augment = AugmentConfig(**(augment or {}))
+        self.augment = AugmentConfig(**augment) if augment is not None else None  # None: no augmentation
         self.splits = _Splits(**(splits or {}))
         self.synth = synth
         self.datasets: dict[str, Pose3DDataset] = {}
@@ -191,7 +202,10 @@ class Pose3DDataModule(L.LightningDataModule):
         self.setup()
         tr = self.datasets["train"]
         a = self.item_args
-        normed, _, _ = normalize_root_relative(tr.kp3d, ROOT_JOINTS[a["root_joint"]], REFERENCE_BONES[a["scale_bone"]])
+        kp3d = tr.kp3d.copy()
+        if tr.canonical_side:
+            kp3d[tr.sides == SIDES.index(SIDE_SWAP[tr.canonical_side]), :, 0] *= -1.0
+        normed, _, _ = normalize_root_relative(kp3d, ROOT_JOINTS[a["root_joint"]], REFERENCE_BONES[a["scale_bone"]])
         return normed.mean(axis=0)
 
     def _loader(self, name: str, shuffle: bool) -> DataLoader:

@@ -100,6 +100,13 @@ def crop_hand(image: np.ndarray, kp2d: np.ndarray, box_xyxy: np.ndarray, out_siz
     return crop, warp_points(affine, kp2d), affine
 
 
+def mirror_crop(image: np.ndarray, kp2d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal mirror of an image and its (N, 2) px keypoints: x -> W - 1 - x."""
+    kp = kp2d.copy()
+    kp[:, 0] = image.shape[1] - 1 - kp[:, 0]
+    return np.ascontiguousarray(image[:, ::-1]), kp
+
+
 def to_tensor_image(image: np.ndarray) -> np.ndarray:
     """uint8 HxWx3 RGB -> float32 3xHxW, ImageNet-normalised."""
     x = (image.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
