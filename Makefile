@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 
 # Synthetic data -> four-way 3DHandPoseNet ablation on the CPU preset -> reports/pose3d_ablation.md
 demo: install
-	$(BIN)/handkit-data synth --out data/synth_crops_128_n3000_s0 --n 3000 --seed 0 --kind crops --size 128
+	$(BIN)/handkit-data synth --out data/synth_crops_128_n3000_s0_tilt40 --n 3000 --seed 0 --kind crops --size 128 --max-tilt 40
 	rm -rf $(DEMO_RUNS)
 	$(BIN)/handkit-train -m experiment=pose3d_baseline,pose3d_cascade,pose3d_bone,pose3d_full preset=cpu \
 		hydra.sweep.dir=$(DEMO_RUNS)

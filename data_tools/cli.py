@@ -95,7 +95,7 @@ def _synth(args: argparse.Namespace, console: Console) -> int:
             raise
         _say(console, "handkit.data.synth is not available in this installation", "red")
         return 1
-    generate_dataset(args.out, args.n, seed=args.seed, kind=args.kind, image_size=args.size)
+    generate_dataset(args.out, args.n, seed=args.seed, kind=args.kind, image_size=args.size, max_tilt_deg=args.max_tilt)
     _say(console, f"wrote {args.n} synthetic {args.kind} samples to {args.out}")
     return 0
 
@@ -107,6 +107,7 @@ def _add_synth(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--kind", choices=("crops", "scenes"), default="crops", help="hand crops or full scenes")
     p.add_argument("--size", type=int, default=256, help="image size, px")
+    p.add_argument("--max-tilt", type=float, default=None, help="crops: limit views to palm/back within this tilt, deg (default: any rotation)")
     p.set_defaults(func=_synth)
 
 

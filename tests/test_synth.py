@@ -237,3 +237,22 @@ def test_render_sample_matches_written_dataset(crops):
     np.testing.assert_allclose(frame.hands[0].kp3d, crops.array("instances", "kp3d")[0], atol=1e-3)
     with pytest.raises(ValueError):
         render_sample(3, 0, "video", 128)
+
+
+def test_max_tilt_limits_views_to_upright_palm_or_back():
+    """With max_tilt_deg the palm normal stays near the optical axis and the fingers point up."""
+    tilts, ups = [], []
+    for i in range(40):
+        _, frame = render_sample(5, i, "crops", 64, max_tilt_deg=30)
+        kp = frame.hands[0].kp3d
+        sign = 1.0 if frame.hands[0].side == "right" else -1.0
+        n = sign * np.cross(kp[5] - kp[0], kp[17] - kp[0])
+        n /= np.linalg.norm(n)
+        tilts.append(np.degrees(np.arccos(abs(n[2]))))
+        d = kp[9] - kp[0]
+        ups.append(np.degrees(np.arctan2(abs(d[0]), -d[1])) if d[1] < 0 else 180.0)
+    # palm plane from joints 0/5/17 and finger bending add slack to the 30 deg cone
+    assert max(tilts) < 30 + 25, tilts
+    assert max(ups) < 30 + 30, ups
+    _, free = render_sample(5, 0, "crops", 64)
+    assert free.hands[0].kp3d.shape == (21, 3)

@@ -18,6 +18,7 @@ TINY = [
     "model.hourglass_depth=2",
     "logger=csv",
     "trainer.val_check_interval=2",
+    "~callbacks.progress",
 ]
 
 

@@ -1,6 +1,7 @@
 # @package _global_
 # The same networks shrunk to learn within minutes on 2 CPU cores: 64x64 crops (16x16 heatmaps),
-# 32-channel hourglasses, a small synthetic set cached in memory, a few hundred steps.
+# 32-channel hourglasses, a few hundred steps, and a smaller, easier synthetic set cached in
+# memory (palm / back views within 40 degrees instead of any orientation).
 defaults:
   - override /trainer: cpu
 
@@ -13,6 +14,7 @@ data:
   synth:
     n: 3000
     image_size: 128
+    max_tilt_deg: 40
 model:
   channels: 32
   hourglass_depth: 3
@@ -22,7 +24,8 @@ model:
 task:
   optimizer:
     lr: 2.0e-3
-    milestones: [300]
+    milestones: [600]
     interval: step
 trainer:
-  max_steps: 400
+  max_steps: 800
+  val_check_interval: 200

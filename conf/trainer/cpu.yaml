@@ -5,7 +5,7 @@ defaults:
 accelerator: cpu
 precision: ${handkit_cpu_precision:}
 max_epochs: -1
-max_steps: 400
+max_steps: 800
 val_check_interval: 100        # validate every 100 training steps, across epoch boundaries
 check_val_every_n_epoch: null
 log_every_n_steps: 20

@@ -111,13 +111,14 @@ def render_sample(
     kind: str = "crops",
     image_size: int = 256,
     split_fractions: Sequence[float] = (0.8, 0.1, 0.1),
+    max_tilt_deg: float | None = None,
 ) -> tuple[str, Frame]:
     """Render sample ``index`` of the dataset with ``seed`` -> (split, frame); no files written."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     rng = np.random.default_rng([seed, index])
     split = _split(rng.random(), split_fractions)
-    frame = (render_crop if kind == "crops" else render_scene)(rng, image_size)
+    frame = render_crop(rng, image_size, max_tilt_deg) if kind == "crops" else render_scene(rng, image_size)
     return split, frame
 
 
@@ -128,11 +129,15 @@ def generate_dataset(
     kind: str = "crops",
     image_size: int = 256,
     split_fractions: Sequence[float] = (0.8, 0.1, 0.1),
+    max_tilt_deg: float | None = None,
     progress: bool = True,
 ) -> Path:
     """Generate ``n`` samples of ``kind`` ("crops": one hand per image; "scenes": upper body + two
     hands, bodies table) as image_size x image_size RGB / uint16 mm depth / label-mask PNGs, and
     write the dataset folder ``out`` atomically. Returns the folder path.
+
+    max_tilt_deg (crops only): None draws hand orientations uniformly over all rotations; a number
+    limits them to palm / back views tilted at most that much (an easier set for short CPU runs).
     """
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
@@ -145,7 +150,7 @@ def generate_dataset(
         for sub in ("images", "depth", "mask"):
             (tmp / sub).mkdir()
         for i in track(range(n), description=f"{dataset} ({n})", disable=not progress):
-            split, frame = render_sample(seed, i, kind, image_size, split_fractions)
+            split, frame = render_sample(seed, i, kind, image_size, split_fractions, max_tilt_deg)
             name = f"{i:06d}.png"
             cv2.imwrite(str(tmp / "images" / name), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), _PNG_RGB)
             cv2.imwrite(str(tmp / "depth" / name), frame.depth, _PNG)
@@ -166,6 +171,7 @@ def generate_dataset(
                 "seed": seed,
                 "n": n,
                 "image_size": image_size,
+                "max_tilt_deg": max_tilt_deg,
                 "split_fractions": list(map(float, split_fractions)),
             },
             gesture_vocab=GESTURE_VOCAB,

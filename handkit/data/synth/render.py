@@ -384,13 +384,32 @@ def _finish_hand(
     return Hand(side, gesture, kp3d, kp2d, state, box)
 
 
-def render_crop(rng: np.random.Generator, size: int) -> Frame:
-    """One right or left hand with a forearm stub, roughly filling a size x size crop."""
+def tilted_rotation(rng: np.random.Generator, max_tilt_deg: float) -> np.ndarray:
+    """(3, 3) rotation showing the palm or the back of the hand (50/50) to the camera, fingers up,
+    tilted by at most ``max_tilt_deg`` about a random axis in the image plane and rolled in the
+    image plane by at most the same angle."""
+    base = np.diag([-1.0, 1.0, -1.0]) if rng.random() < 0.5 else np.eye(3)  # palm (+z_h) to -z_cam
+    phi = rng.uniform(-np.pi, np.pi)
+    roll = np.pi + rng.uniform(-1.0, 1.0) * np.deg2rad(max_tilt_deg)  # fingers up in the image (-y)
+    tilt = np.deg2rad(max_tilt_deg) * np.sqrt(rng.random())
+    k = np.array([[0.0, 0.0, np.sin(phi)], [0.0, 0.0, -np.cos(phi)], [-np.sin(phi), np.cos(phi), 0.0]])
+    tilt_R = np.eye(3) + np.sin(tilt) * k + (1 - np.cos(tilt)) * (k @ k)  # Rodrigues, axis (cos, sin, 0)
+    c, s = np.cos(roll), np.sin(roll)
+    roll_R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return roll_R @ tilt_R @ base
+
+
+def render_crop(rng: np.random.Generator, size: int, max_tilt_deg: float | None = None) -> Frame:
+    """One right or left hand with a forearm stub, roughly filling a size x size crop.
+
+    max_tilt_deg: None draws the hand's orientation uniformly over all rotations; a number limits
+    it to palm / back views within that tilt (see :func:`tilted_rotation`).
+    """
     side = "left" if rng.random() < 0.5 else "right"
     scale = rng.uniform(*hm.SCALE_RANGE)
     gesture, joints, geometry = posed_hand(rng, side, scale)
     while True:  # avoid views straight down the forearm, which would hide the hand
-        R = random_rotation(rng)
+        R = random_rotation(rng) if max_tilt_deg is None else tilted_rotation(rng, max_tilt_deg)
         if R[2, 1] < 0.4:  # forearm direction -y_h has camera z > -0.4
             break
     K = random_intrinsics(rng, size, size, (0.9, 1.8))
