@@ -19,6 +19,7 @@ def test_full_model_beats_mean_pose_on_held_out_synth(tmp_path_factory):
         "preset=cpu",
         f"data.root={root}",
         "trainer.max_steps=300",
+        "trainer.log_every_n_steps=1",
         "trainer.val_check_interval=150",
         "task.optimizer.milestones=[250]",
         "logger=csv",
@@ -29,5 +30,5 @@ def test_full_model_beats_mean_pose_on_held_out_synth(tmp_path_factory):
     assert test["auc_20_50"] > ref["auc_20_50"] + 0.05, (test, ref)
     assert test["mean_epe_mm"] < ref["mean_epe_mm"] - 3.0, (test, ref)
     log = pd.read_csv(out / "csv" / "metrics.csv").dropna(subset=["train/loss"])
-    first, last = log["train/loss"].iloc[:3].mean(), log["train/loss"].iloc[-3:].mean()
+    first, last = log["train/loss"].iloc[:5].mean(), log["train/loss"].iloc[-20:].mean()
     assert last < 0.6 * first, (first, last)
