@@ -9,5 +9,7 @@ defaults:
 
 ckpt_path: ???
 split: test
-protocol: null           # evaluation protocol override (metric keys of the task); default: the run's
+# Overrides of the task's metric settings; null keeps the run's own. e.g. protocol.alignment=procrustes
+protocol:
+  alignment: null        # none | root_scale | root_ratio | procrustes | centroid_scale
 seed: 0

@@ -35,3 +35,20 @@ def test_horizontal_flip_is_reported_and_mirrors_keypoints():
     assert np.allclose(out["keypoints"][0], [17.0, 3.0]) and np.isnan(out["keypoints"][1]).all()
     out, flipped = apply_pipeline(build_pipeline(None), img, np.array([[2.0, 3.0]]))
     assert not flipped and np.allclose(out["keypoints"], [[2.0, 3.0]])
+
+
+def test_depth_decoding_uint16_and_rhd_rule(tmp_path):
+    import cv2
+
+    from handkit.data.depth import load_depth_mm
+
+    mm = np.array([[0, 1234], [65535, 7]], np.uint16)
+    cv2.imwrite(str(tmp_path / "d.png"), mm)
+    assert np.array_equal(load_depth_mm(tmp_path / "d.png", "uint16_mm"), mm)
+    # RHD: depth_m = (R * 256 + G) / 65535 * 5; cv2 writes BGR
+    r, g = 100, 37
+    rgb8 = np.zeros((1, 1, 3), np.uint8)
+    rgb8[0, 0] = (0, g, r)
+    cv2.imwrite(str(tmp_path / "rhd.png"), rgb8)
+    assert np.isclose(load_depth_mm(tmp_path / "rhd.png", "rhd_rg8_5m")[0, 0], (r * 256 + g) / 65535 * 5000)
+    assert load_depth_mm(tmp_path / "missing.png", "uint16_mm") is None

@@ -70,3 +70,14 @@ def test_read_names_missing_parts(tmp_path):
     (tmp_path / "manifest.json").write_text("{}")
     with pytest.raises(FileNotFoundError, match="samples"):
         S.read_dataset(tmp_path)
+
+
+def test_table_from_columns_matches_records_and_checks_shapes():
+    kp3d = np.arange(2 * 63, dtype=np.float32).reshape(2, 21, 3)
+    cols = {"sample_id": ["a", "b"], "instance_id": np.array([0, 1], np.int16), "hand_side": ["left", "right"],
+            "side_source": ["synthetic"] * 2, "bbox_xyxy": np.zeros((2, 4)), "bbox_source": ["synthetic"] * 2, "kp3d": kp3d}
+    t = S.table_from_columns("instances", 2, cols)
+    recs = [{k: v[i] for k, v in cols.items()} for i in range(2)]
+    assert t.equals(S.table_from_records("instances", recs))
+    with pytest.raises(ValueError, match="kp3d"):
+        S.table_from_columns("instances", 2, {**cols, "kp3d": np.zeros((2, 5))})

@@ -54,6 +54,13 @@ def test_train_resume_eval_report(tmp_path, synth_crops):
     cfg = compose_config("eval", [f"ckpt_path={ckpt}", "split=val"], out)
     rec = evaluate(cfg)
     assert read_metrics(out)["metrics"]["val"]["auc_20_50"] == rec["metrics"]["val"]["auc_20_50"]
+    assert rec["protocol"]["alignment"] == "root_scale"
+    # another protocol on the test split: recorded in the file, and Procrustes never scores worse EPE
+    plain = evaluate(compose_config("eval", [f"ckpt_path={ckpt}"], tmp_path / "eval_test"))
+    out = tmp_path / "eval_procrustes"
+    aligned = evaluate(compose_config("eval", [f"ckpt_path={ckpt}", "protocol.alignment=procrustes"], out))
+    assert read_metrics(out)["protocol"]["alignment"] == "procrustes"
+    assert aligned["metrics"]["test"]["mean_epe_mm"] < plain["metrics"]["test"]["mean_epe_mm"]
 
     # comparison table over the two runs
     rep = tmp_path / "reports"

@@ -242,47 +242,34 @@ def test_body_lengths(tmp_path: Path):
     assert str(v).startswith("bodies[sample=tiny/000001, body=1].kp2d:")
 
 
-def test_one_bad_hand_among_thousands_is_named(tmp_path: Path):
-    """One bad reprojection among 4000 hands is found and named (speed: benchmarks/bench_validate.py)."""
-    n_samples, per = 1_000, 4
+def many_hands_dataset(root: Path, n_samples: int, per_sample: int, bad_index: int):
+    """A dataset of n_samples x per_sample projected hands (no image files), with one hand's kp2d
+    off by 4 px at ``bad_index``; returns (root, (sample_id, instance_id, "kp2d") of the bad one)."""
+    n = n_samples * per_sample
     rng = np.random.default_rng(0)
-    kp3d = rng.uniform([-50, -40, 300], [50, 40, 500], (n_samples * per, NUM_HAND_JOINTS, 3))
+    kp3d = rng.uniform([-50, -40, 300], [50, 40, 500], (n, NUM_HAND_JOINTS, 3))
     proj = kp3d @ K.T
     kp2d = proj[..., :2] / proj[..., 2:3]
-    kp2d[777, 3] += 4.0
-    sids = [f"big/{i:06d}" for i in range(n_samples)]
-    samples = schema.table_from_records("samples", [
-        dict(sample_id=s, dataset="big", split="train", image_path="x.png", image_width=W, image_height=H, K=K)
-        for s in sids
-    ])
-    n = n_samples * per
-    box = np.tile(np.array([[1, 1, 20, 20]], np.float32), (n, 1))
+    kp2d[bad_index, 3] += 4.0
+    sids = np.array([f"big/{i:06d}" for i in range(n_samples)])
+    samples = schema.table_from_columns("samples", n_samples, {
+        "sample_id": sids, "dataset": ["big"] * n_samples, "split": ["train"] * n_samples,
+        "image_path": ["x.png"] * n_samples, "image_width": np.full(n_samples, W, np.int32),
+        "image_height": np.full(n_samples, H, np.int32), "K": np.broadcast_to(K, (n_samples, 3, 3)),
+    })
     state = np.full((n, NUM_HAND_JOINTS), 2, np.uint8)
-
-    def fixed(a: np.ndarray, dtype) -> pa.Array:
-        flat = a.reshape(len(a), -1)
-        return pa.FixedSizeListArray.from_arrays(pa.array(flat.reshape(-1).astype(dtype)), flat.shape[1])
-
-    cols = {
-        "sample_id": pa.array(np.repeat(sids, per)),
-        "instance_id": pa.array(np.tile(np.arange(per), n_samples).astype(np.int16)),
-        "hand_side": pa.array(["left"] * n),
-        "side_source": pa.array(["synthetic"] * n),
-        "bbox_xyxy": fixed(box, np.float32),
-        "bbox_source": pa.array(["synthetic"] * n),
-        "kp2d": fixed(kp2d, np.float32),
-        "kp2d_state": fixed(state, np.uint8),
-        "kp3d": fixed(kp3d, np.float32),
-        "kp3d_state": fixed(state, np.uint8),
-        "is_difficult": pa.array(np.zeros(n, bool)),
-    }
-    arrays = [
-        cols[c.name].cast(c.arrow_type) if c.name in cols else pa.nulls(n, c.arrow_type)
-        for c in schema.COLUMNS["instances"]
-    ]
-    instances = pa.Table.from_arrays(arrays, schema=schema.arrow_schema("instances"))
-    root = tmp_path / "big"
+    instances = schema.table_from_columns("instances", n, {
+        "sample_id": np.repeat(sids, per_sample), "instance_id": np.tile(np.arange(per_sample, dtype=np.int16), n_samples),
+        "hand_side": ["left"] * n, "side_source": ["synthetic"] * n, "bbox_source": ["synthetic"] * n,
+        "bbox_xyxy": np.tile([1, 1, 20, 20], (n, 1)), "kp2d": kp2d, "kp2d_state": state, "kp3d": kp3d, "kp3d_state": state,
+    })
     with schema.atomic_dataset_dir(root) as tmp:
         schema.write_tables(tmp, schema.make_manifest("big", samples), samples, instances)
+    return root, (str(sids[bad_index // per_sample]), bad_index % per_sample, "kp2d")
+
+
+def test_one_bad_hand_among_thousands_is_named(tmp_path: Path):
+    """One bad reprojection among 4000 hands is found and named (speed: benchmarks/bench_validate.py)."""
+    root, bad = many_hands_dataset(tmp_path / "big", n_samples=1_000, per_sample=4, bad_index=777)
     violations = validate_dataset(root, check_files=False)
-    assert [(v.sample_id, v.instance_id, v.column) for v in violations] == [(sids[777 // per], 777 % per, "kp2d")]
+    assert [(v.sample_id, v.instance_id, v.column) for v in violations] == [bad]

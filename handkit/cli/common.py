@@ -42,6 +42,20 @@ def build_trainer(cfg: DictConfig, **overrides: Any) -> L.Trainer:
     return hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks, **overrides)
 
 
+def run_record(cfg: DictConfig, datamodule: L.LightningDataModule, task: L.LightningModule,
+               metrics: dict[str, dict[str, float]], summary: dict[str, Any]) -> dict[str, Any]:
+    """The metrics-file record (handkit.metrics.record) of a fit or an evaluation."""
+    return {
+        "task": type(task).__name__,
+        "experiment": cfg.get("experiment_name"),
+        "dataset": str(datamodule.root),
+        "protocol": OmegaConf.to_container(cfg.task.get("metric", {}), resolve=True),
+        "metrics": metrics,
+        "curves": getattr(task, "curves", {}),
+        "summary": summary,
+    }
+
+
 def setup_run(cfg: DictConfig) -> None:
     L.seed_everything(cfg.seed, workers=True)
     torch.set_float32_matmul_precision(cfg.get("float32_matmul_precision", "high"))

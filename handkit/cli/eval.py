@@ -13,7 +13,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, setup_run
+from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, run_record, setup_run
 from handkit.metrics.record import split_stage_metrics, write_metrics
 
 register_resolvers()
@@ -34,8 +34,8 @@ def evaluate(cfg: DictConfig) -> dict:
     with open_dict(run_cfg):
         if cfg.get("data") is not None:
             run_cfg.data = cfg.data
-        if cfg.get("protocol") is not None:
-            run_cfg.task.metric = OmegaConf.merge(run_cfg.task.metric, cfg.protocol)
+        chosen = {k: v for k, v in (cfg.get("protocol") or {}).items() if v is not None}
+        run_cfg.task.metric = OmegaConf.merge(run_cfg.task.metric, chosen)
         run_cfg.seed = cfg.seed
         run_cfg.paths = cfg.paths
         run_cfg.logger = None
@@ -45,15 +45,8 @@ def evaluate(cfg: DictConfig) -> dict:
     trainer = build_trainer(run_cfg, enable_checkpointing=False)
     run = trainer.validate if cfg.split == "val" else trainer.test
     run(task, datamodule=datamodule, ckpt_path=str(ckpt))
-    record = {
-        "task": type(task).__name__,
-        "experiment": run_cfg.get("experiment_name"),
-        "dataset": str(datamodule.root),
-        "protocol": OmegaConf.to_container(run_cfg.task.get("metric", {}), resolve=True),
-        "metrics": split_stage_metrics(trainer.callback_metrics),
-        "curves": getattr(task, "curves", {}),
-        "summary": {"ckpt_path": str(ckpt.resolve()), "split": cfg.split},
-    }
+    summary = {"ckpt_path": str(ckpt.resolve()), "split": cfg.split}
+    record = run_record(run_cfg, datamodule, task, split_stage_metrics(trainer.callback_metrics), summary)
     write_metrics(cfg.paths.output_dir, record)
     return record
 

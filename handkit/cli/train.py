@@ -13,7 +13,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, setup_run
+from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, run_record, setup_run
 from handkit.metrics.record import split_stage_metrics, write_metrics
 
 register_resolvers()
@@ -36,22 +36,15 @@ def train(cfg: DictConfig) -> dict:
     if cfg.get("test_after_fit", True):
         trainer.test(task, datamodule=datamodule, ckpt_path=best)
         metrics.update(split_stage_metrics(trainer.callback_metrics))
-    record = {
-        "task": type(task).__name__,
-        "experiment": cfg.get("experiment_name"),
-        "dataset": str(datamodule.root),
-        "protocol": OmegaConf.to_container(cfg.task.get("metric", {}), resolve=True),
-        "metrics": metrics,
-        "curves": getattr(task, "curves", {}),
-        "summary": {
-            "global_step": int(trainer.global_step),
-            "epochs": int(trainer.current_epoch),
-            "fit_seconds": round(fit_s, 2),
-            "parameters": int(sum(p.numel() for p in task.parameters())),
-            "model": OmegaConf.to_container(cfg.model, resolve=True),
-            "loss": OmegaConf.to_container(cfg.task.get("loss", {}), resolve=True),
-        },
+    summary = {
+        "global_step": int(trainer.global_step),
+        "epochs": int(trainer.current_epoch),
+        "fit_seconds": round(fit_s, 2),
+        "parameters": int(sum(p.numel() for p in task.parameters())),
+        "model": OmegaConf.to_container(cfg.model, resolve=True),
+        "loss": OmegaConf.to_container(cfg.task.get("loss", {}), resolve=True),
     }
+    record = run_record(cfg, datamodule, task, metrics, summary)
     write_metrics(out_dir, record)
     return record
 

@@ -18,7 +18,14 @@ from torch.utils.data import DataLoader, Dataset
 
 from handkit.data.codecs import gaussian_heatmaps, to_heatmap_coords
 from handkit.data.schema import HandDataset, column_array, read_dataset
-from handkit.data.transforms import AugmentConfig, apply_pipeline, build_pipeline, crop_hand, mirror_crop, to_tensor_image
+from handkit.data.transforms import (
+    AugmentConfig,
+    apply_pipeline,
+    build_pipeline,
+    crop_hand,
+    mirror_crop,
+    to_tensor_image,
+)
 from handkit.geometry import normalize_root_relative
 from handkit.skeleton import NUM_HAND_JOINTS, REFERENCE_BONES, ROOT_JOINTS, SIDE_SWAP, SIDES
 

@@ -51,6 +51,7 @@ STATE_UNKNOWN_VISIBILITY = 3
 SIDE_SOURCES = ("annotation", "dataset_constant", "mask_pixels", "visible_count", "synthetic", "body", "none")
 BBOX_SOURCES = ("annotation", "polygon_extent", "obb_extent", "keypoint_extent", "mask_extent", "synthetic")
 DEPTH_ENCODINGS = ("uint16_mm", "rhd_rg8_5m", "unknown")
+KP3D_FRAMES = ("color_camera", "root_relative_normalized")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,7 +110,7 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
         Column("kp2d_state", pa.uint8(), (J,), nullable=False),
         Column("kp3d", pa.float32(), (J, 3), doc="mm, colour camera frame"),
         Column("kp3d_state", pa.uint8(), (J,), nullable=False),
-        Column("kp3d_frame", pa.string(), doc="color_camera or root_relative_normalized"),
+        Column("kp3d_frame", pa.string(), doc="one of KP3D_FRAMES"),
         Column("mano", pa.float32(), (61,), doc="raw FreiHAND MANO parameters"),
         Column("gesture", pa.string(), doc="per-hand gesture label when a frame holds several"),
         Column("is_difficult", pa.bool_(), nullable=False, doc="excluded from AP (e.g. Oxford small hands)"),
@@ -173,6 +174,37 @@ def table_from_records(table: str, records: Sequence[dict[str, Any]]) -> pa.Tabl
     arrays = [
         _to_arrow_column(c, [r.get(c.name, _default(c)) for r in records], table) for c in cols
     ]
+    return pa.Table.from_arrays(arrays, schema=arrow_schema(table))
+
+
+def table_from_columns(table: str, num_rows: int, columns: dict[str, Any]) -> pa.Table:
+    """Vectorised builder: whole columns (numpy arrays of shape (rows, *shape) or lists) -> arrow
+    table of ``table``'s schema. Omitted nullable columns are null; omitted state columns are 0 and
+    ``is_difficult`` False."""
+    known = {c.name for c in COLUMNS[table]}
+    unknown = set(columns) - known
+    if unknown:
+        raise ValueError(f"{table}: unknown columns {sorted(unknown)}")
+    arrays = []
+    for c in COLUMNS[table]:
+        if c.name in columns:
+            v = columns[c.name]
+            if c.shape is not None and -1 not in c.shape:
+                flat = np.asarray(v, dtype=c.dtype.to_pandas_dtype()).reshape(num_rows, -1)
+                if flat.shape[1] != int(np.prod(c.shape)):
+                    raise ValueError(f"{table}: column {c.name!r} has {flat.shape[1]} values per row, expected shape {c.shape}")
+                arr = pa.FixedSizeListArray.from_arrays(pa.array(flat.reshape(-1)), flat.shape[1])
+            else:
+                arr = pa.array(v, type=c.arrow_type)
+        elif c.name == "is_difficult":
+            arr = pa.array(np.zeros(num_rows, bool))
+        elif c.name in ("kp2d_state", "kp3d_state"):
+            arr = pa.FixedSizeListArray.from_arrays(pa.array(np.zeros(num_rows * J, np.uint8)), J)
+        else:
+            arr = pa.nulls(num_rows, c.arrow_type)
+        if len(arr) != num_rows:
+            raise ValueError(f"{table}: column {c.name!r} has {len(arr)} rows, expected {num_rows}")
+        arrays.append(arr.cast(c.arrow_type))
     return pa.Table.from_arrays(arrays, schema=arrow_schema(table))
 
 

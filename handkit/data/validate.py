@@ -246,6 +246,7 @@ class _Checker:
             ("hand_side", SIDES),
             ("side_source", schema.SIDE_SOURCES),
             ("bbox_source", schema.BBOX_SOURCES),
+            ("kp3d_frame", schema.KP3D_FRAMES),
         ):
             if self.has(t, name):
                 self.check_enum(t, name, allowed)

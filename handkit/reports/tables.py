@@ -30,10 +30,17 @@ def collect_runs(paths: Iterable[str | os.PathLike]) -> list[dict[str, Any]]:
     return records
 
 
+def _cell(v: Any) -> str:
+    """Markdown cell: floats to 3 decimals, missing values empty."""
+    if v is None or (not isinstance(v, str) and pd.isna(v)):
+        return ""
+    return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+
 def write_table(df: pd.DataFrame, out_dir: Path, name: str, title: str, notes: list[str]) -> list[Path]:
     """Write ``name``.md (title, table, notes), ``name``.tex and ``name``.csv into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    md = [f"# {title}", "", df.to_markdown(index=False, floatfmt=".3f"), ""]
+    md = [f"# {title}", "", df.map(_cell).to_markdown(index=False, disable_numparse=True), ""]
     md += [f"- {n}" for n in notes]
     paths = [out_dir / f"{name}.md", out_dir / f"{name}.tex", out_dir / f"{name}.csv"]
     paths[0].write_text("\n".join(md) + "\n")
@@ -65,7 +72,7 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
                 "mean EPE mm (ours)": m.get("mean_epe_mm"),
                 "median EPE mm (ours)": m.get("median_epe_mm"),
                 "3D PCK (paper, FreiHAND)": POSE3D_ABLATION_FIG9.get(exp),
-                "steps": str(rec["summary"].get("global_step")),
+                "steps": rec["summary"].get("global_step"),
                 "params (M)": rec["summary"].get("parameters", 0) / 1e6,
             }
         )
@@ -87,7 +94,7 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
         )
         if f"{stage}/mean_pose" in ref.get("curves", {}):
             curves["mean pose"] = ref["curves"][f"{stage}/mean_pose"]
-    df = pd.DataFrame(rows)
+    df = pd.DataFrame(rows).astype({"steps": "Int64"})
     datasets = sorted({r["dataset"] for r in records})
     notes = [
         f"ours: {stage} split of {', '.join(datasets)}; alignment `{protocol.get('alignment')}` "

@@ -1,0 +1,62 @@
+"""``handkit-data validate`` speed: hands checked per second on a generated dataset.
+
+Run: ``python benchmarks/bench_validate.py [--samples 25000] [--per-sample 4]``; writes
+``reports/validate_speed.md``. The dataset holds projected hands with one bad reprojection
+(no image files, so the file check is off).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for tests.*
+
+from handkit.data.validate import validate_dataset
+from tests.test_validate import many_hands_dataset
+
+REPORTS = Path(__file__).resolve().parents[1] / "reports"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=25_000)
+    ap.add_argument("--per-sample", type=int, default=4)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    n = args.samples * args.per_sample
+    with tempfile.TemporaryDirectory() as tmp:
+        root, bad = many_hands_dataset(Path(tmp) / "big", args.samples, args.per_sample, bad_index=777)
+        times = []
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            violations = validate_dataset(root, check_files=False)
+            times.append(time.perf_counter() - start)
+        assert [(v.sample_id, v.instance_id, v.column) for v in violations] == [bad]
+    best = min(times)
+    lines = [
+        "# `handkit-data validate` speed",
+        "",
+        f"`python benchmarks/bench_validate.py --samples {args.samples} --per-sample {args.per_sample}`: "
+        f"{n} hands in {args.samples} samples, all checks but the file check, best of {args.repeats}.",
+        "",
+        "| hands | seconds | hands/s |",
+        "| ---: | ---: | ---: |",
+        f"| {n} | {best:.2f} | {n / best:,.0f} |",
+        "",
+        f"Machine: {os.cpu_count()} logical CPUs; {platform.platform()}; Python {platform.python_version()}; "
+        f"load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}.",
+        "",
+    ]
+    REPORTS.mkdir(exist_ok=True)
+    (REPORTS / "validate_speed.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
