@@ -1,6 +1,6 @@
 # handkit-eval ckpt_path=runs/.../checkpoints/last.ckpt [data=...] [split=test]
-# Rebuilds the run's model from its saved config (config.yaml beside the checkpoint's run dir)
-# unless model/task are given, evaluates one split and writes metrics.json in the output folder.
+# Rebuilds the network, task and data from the run's saved config.yaml (in a folder above the
+# checkpoint), evaluates one split and writes metrics.json in the output folder.
 defaults:
   - paths: default
   - hydra: default
