@@ -52,3 +52,12 @@ def test_depth_decoding_uint16_and_rhd_rule(tmp_path):
     cv2.imwrite(str(tmp_path / "rhd.png"), rgb8)
     assert np.isclose(load_depth_mm(tmp_path / "rhd.png", "rhd_rg8_5m")[0, 0], (r * 256 + g) / 65535 * 5000)
     assert load_depth_mm(tmp_path / "missing.png", "uint16_mm") is None
+
+
+def test_flip_moves_boxes_with_keypoints():
+    pipe = build_pipeline(AugmentConfig(hflip=1.0, scale=0, shift=0, color_jitter=0, noise=0, blur=0), boxes=True)
+    img = np.zeros((10, 20, 3), np.uint8)
+    out, flipped = apply_pipeline(pipe, img, np.array([[2.0, 3.0]]), bboxes=np.array([[1.0, 2.0, 5.0, 6.0]]), box_labels=[0])
+    assert flipped
+    assert np.allclose(out["bboxes"], [[15.0, 2.0, 19.0, 6.0]], atol=1e-4)  # box edges: x -> W - x
+    assert np.allclose(out["keypoints"], [[17.0, 3.0]])  # pixel centres: x -> W - 1 - x
