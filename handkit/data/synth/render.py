@@ -188,10 +188,12 @@ def rasterize(
         upd = (q > 0) & (z < zsub)
         if not upd.any():
             continue
-        zsub[upd] = z[upd]
-        inv = 1.0 / r[upd]
-        normal[y0:y1, x0:x1][upd] = np.stack([ex[upd] * inv, ey[upd] * inv, -h[upd]], 1)
-        prim[y0:y1, x0:x1][upd] = i
+        np.copyto(zsub, z, where=upd)
+        nsub = normal[y0:y1, x0:x1]
+        np.copyto(nsub[..., 0], ex / r, where=upd)
+        np.copyto(nsub[..., 1], ey / r, where=upd)
+        np.copyto(nsub[..., 2], -h, where=upd)
+        np.copyto(prim[y0:y1, x0:x1], i, where=upd)
     colors, labels = [color.astype(np.float32)], [label]
     for k, (verts, col, lbl) in enumerate(caps.polygons):
         _fill_polygon(verts, len(a) + k, K, zbuf, normal, prim)
