@@ -1,4 +1,4 @@
-"""``handkit-data``: dataset tools (validate, stats, preview, synth).
+"""``handkit-data``: dataset tools (validate, stats, preview, synth, convert).
 
 Each subcommand is one ``_add_<name>(subparsers)`` function that declares its arguments and sets
 ``func`` to the handler ``(args, console) -> exit code``; add a new one to :data:`SUBCOMMANDS`.
@@ -111,7 +111,40 @@ def _add_synth(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_synth)
 
 
-SUBCOMMANDS = (_add_validate, _add_stats, _add_preview, _add_synth)
+def _convert(args: argparse.Namespace, console: Console) -> int:
+    from data_tools.convert import create_converter, run_conversion
+    from handkit.data.validate import validate_dataset
+
+    summary = run_conversion(
+        create_converter(args.name), args.src, args.out, splits=args.split, on_error=args.on_error,
+        shard_size=args.shard_size,
+    )
+    _say(console, str(summary))
+    if summary.skipped:
+        _say(console, f"skipped records are listed in {summary.out / 'errors.csv'}", "yellow")
+    violations = validate_dataset(summary.out)
+    for v in violations[:MAX_PRINTED_VIOLATIONS]:
+        _say(console, str(v), "red")
+    if violations:
+        _say(console, f"{len(violations)} violations in the converted dataset", "bold red")
+        return 1
+    return 0
+
+
+def _add_convert(sub: argparse._SubParsersAction) -> None:
+    from data_tools.convert import CONVERTERS
+
+    p = sub.add_parser("convert", help="convert a raw dataset into the unified format (resumable)")
+    p.add_argument("name", choices=sorted(CONVERTERS), help="dataset converter")
+    p.add_argument("--src", required=True, help="raw dataset root, as published")
+    p.add_argument("--out", required=True, help="output dataset folder")
+    p.add_argument("--split", action="append", default=None, help="split(s) to convert (default: all)")
+    p.add_argument("--on-error", choices=("fail", "skip"), default="fail", help="bad records: stop, or skip and list")
+    p.add_argument("--shard-size", type=int, default=1000, help="records per resumable shard")
+    p.set_defaults(func=_convert)
+
+
+SUBCOMMANDS = (_add_validate, _add_stats, _add_preview, _add_synth, _add_convert)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -128,7 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     console = Console()
     try:
         return args.func(args, console)
-    except (FileNotFoundError, ValueError) as e:
+    except (FileNotFoundError, KeyError, ValueError) as e:
         _say(console, f"error: {e}", "red")
         return 2
 

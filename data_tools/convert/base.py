@@ -1,0 +1,254 @@
+"""The converter contract and the resumable, atomic conversion runner behind ``handkit-data convert``.
+
+A converter lists its dataset's records cheaply (:meth:`Converter.items`, a deterministic order) and
+converts one record at a time (:meth:`Converter.convert`) into unified-format rows. The runner
+converts in shards of ``shard_size`` records into ``.<out>.partial/`` beside the output; a killed
+run resumes from the shards already written; the finished folder is validated and renamed onto
+``out`` in one step. A bad record raises :class:`ConversionError`; with ``on_error="skip"`` it is
+listed in ``errors.csv`` instead.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from PIL import Image
+from rich.progress import track
+
+from handkit.data import schema
+
+ERRORS_FILE = "errors.csv"
+ERROR_FIELDS = ("file", "record", "field", "message")
+
+
+class ConversionError(ValueError):
+    """A bad source record: names the file, the record in it and the field."""
+
+    def __init__(self, file: str | os.PathLike, record: str, field: str, message: str):
+        self.file, self.record, self.field, self.message = str(file), str(record), field, message
+        super().__init__(f"{self.file}: record {self.record}: field {self.field}: {message}")
+
+
+@dataclasses.dataclass
+class Record:
+    """One converted sample: a samples row, its hands' instances rows and an optional bodies row."""
+
+    sample: dict[str, Any]
+    instances: list[dict[str, Any]]
+    body: dict[str, Any] | None = None
+
+
+class Converter:
+    """Base class of one dataset's converter (one module per dataset, see ``data_tools.convert``).
+
+    Subclasses set ``name`` (registry key), ``dataset`` (the ``dataset`` column), ``version`` (bump
+    it when the output changes) and ``splits`` (accepted ``--split`` names), and implement
+    :meth:`annotation_files`, :meth:`items` and :meth:`convert`. Images are referenced relative to
+    the raw root ``src`` (the manifest's ``image_root``).
+    """
+
+    name: str = ""
+    dataset: str = ""
+    version: str = "1"
+    splits: tuple[str, ...] = ()
+
+    def annotation_files(self, src: Path) -> list[Path]:
+        """The annotation files whose sha256 the manifest records."""
+        raise NotImplementedError
+
+    def available_splits(self, src: Path) -> list[str]:
+        """The splits present under ``src`` (converted when ``--split`` is not given)."""
+        return list(self.splits)
+
+    def items(self, src: Path, splits: Sequence[str]) -> list[Any]:
+        """Cheap, deterministic list of JSON-serialisable record keys of ``splits``."""
+        raise NotImplementedError
+
+    def convert(self, src: Path, item: Any) -> Record:
+        """Convert one record; raise :class:`ConversionError` for bad input."""
+        raise NotImplementedError
+
+    def manifest_extra(self, src: Path) -> dict[str, Any]:
+        """Dataset-specific manifest entries (conventions, units, which reading of an unverified fact)."""
+        return {}
+
+
+# --------------------------------------------------------------------------- helpers for converters
+def image_size(path: Path, record: str) -> tuple[int, int]:
+    """(width, height) from the image header; ConversionError naming the file when unreadable."""
+    try:
+        with Image.open(path) as im:
+            return im.size
+    except (OSError, ValueError) as e:
+        raise ConversionError(path, record, "image", f"unreadable image ({e})") from e
+
+
+def check_finite(values: np.ndarray, file: str | os.PathLike, record: str, field: str) -> np.ndarray:
+    a = np.asarray(values, np.float64)
+    if not np.isfinite(a).all():
+        raise ConversionError(file, record, field, "contains NaN or inf")
+    return a
+
+
+def check_box_inside(box: np.ndarray, width: int, height: int, file, record: str, tol: float = 1.0) -> None:
+    x0, y0, x1, y1 = (float(v) for v in box)
+    if not (x0 <= x1 and y0 <= y1 and x0 >= -tol and y0 >= -tol and x1 <= width + tol and y1 <= height + tol):
+        raise ConversionError(file, record, "bbox", f"box {[x0, y0, x1, y1]} outside the {width}x{height} image")
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------- the runner
+@dataclasses.dataclass
+class Summary:
+    written: int
+    skipped: int
+    reasons: dict[str, int]
+    out: Path
+    up_to_date: bool = False
+
+    def __str__(self) -> str:
+        if self.up_to_date:
+            return f"{self.out}: up to date ({self.written} samples)"
+        why = ", ".join(f"{k}: {v}" for k, v in sorted(self.reasons.items())) or "none"
+        return f"wrote {self.written} samples to {self.out}; skipped {self.skipped} ({why})"
+
+
+def _state(conv: Converter, src: Path, splits: Sequence[str], n_items: int, shard_size: int) -> dict[str, Any]:
+    return {
+        "converter": conv.name,
+        "converter_version": conv.version,
+        "source_root": str(src),
+        "splits": list(splits),
+        "items": n_items,
+        "shard_size": shard_size,
+        "source_files_sha256": {str(p.relative_to(src)): sha256_file(p) for p in conv.annotation_files(src)},
+    }
+
+
+def _write_shard(folder: Path, k: int, records: list[Record], errors: list[ConversionError]) -> None:
+    """Write shard ``k`` (tables + errors) into a temp folder, then rename: a shard is all or nothing."""
+    tmp = folder / f".{k:05d}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    pq.write_table(schema.table_from_records("samples", [r.sample for r in records]), tmp / "samples.parquet")
+    pq.write_table(
+        schema.table_from_records("instances", [i for r in records for i in r.instances]), tmp / "instances.parquet"
+    )
+    pq.write_table(schema.table_from_records("bodies", [r.body for r in records if r.body]), tmp / "bodies.parquet")
+    with open(tmp / ERRORS_FILE, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(ERROR_FIELDS)
+        w.writerows((e.file, e.record, e.field, e.message) for e in errors)
+    tmp.rename(folder / f"{k:05d}")
+
+
+def run_conversion(
+    conv: Converter,
+    src: str | os.PathLike,
+    out: str | os.PathLike,
+    splits: Sequence[str] | None = None,
+    on_error: str = "fail",
+    shard_size: int = 1000,
+    progress: bool = True,
+) -> Summary:
+    """Convert ``src`` into the unified dataset folder ``out`` (see the module docstring)."""
+    if on_error not in ("fail", "skip"):
+        raise ValueError(f"on_error must be 'fail' or 'skip', got {on_error!r}")
+    src, out = Path(src).resolve(), Path(out).resolve()
+    if not src.is_dir():
+        raise FileNotFoundError(f"{src}: source folder not found")
+    splits = list(splits or conv.available_splits(src))
+    unknown = set(splits) - set(conv.splits)
+    if unknown:
+        raise ValueError(f"{conv.name}: unknown splits {sorted(unknown)}; choose from {list(conv.splits)}")
+    items = conv.items(src, splits)
+    state = _state(conv, src, splits, len(items), shard_size)
+    if (out / "manifest.json").is_file():
+        old = json.loads((out / "manifest.json").read_text())
+        if old.get("conversion") == state:
+            return Summary(sum(old["splits"].values()), 0, {}, out, up_to_date=True)
+    partial = out.with_name(f".{out.name}.partial")
+    shards = partial / "shards"
+    if partial.exists():
+        try:
+            same = json.loads((partial / "state.json").read_text()) == state
+        except (OSError, json.JSONDecodeError):
+            same = False
+        if not same:
+            shutil.rmtree(partial)
+    shards.mkdir(parents=True, exist_ok=True)
+    (partial / "state.json").write_text(json.dumps(state, indent=2, sort_keys=True))
+
+    n_shards = (len(items) + shard_size - 1) // shard_size
+    todo = [k for k in range(n_shards) if not (shards / f"{k:05d}").is_dir()]
+    with_bar = track(todo, description=f"{conv.name} ({len(items)} records)", disable=not progress)
+    for k in with_bar:
+        records, errors = [], []
+        for item in items[k * shard_size : (k + 1) * shard_size]:
+            try:
+                records.append(conv.convert(src, item))
+            except ConversionError as e:
+                if on_error == "fail":
+                    raise
+                errors.append(e)
+        _write_shard(shards, k, records, errors)
+    return _finish(conv, src, out, partial, n_shards, state)
+
+
+def _read_errors(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _finish(conv: Converter, src: Path, out: Path, partial: Path, n_shards: int, state: dict) -> Summary:
+    shards = partial / "shards"
+    parts = [shards / f"{k:05d}" for k in range(n_shards)]
+    tables = {
+        t: pa.concat_tables([pq.read_table(p / f"{t}.parquet") for p in parts])
+        if parts
+        else schema.table_from_records(t, [])
+        for t in schema.TABLES
+    }
+    errors = [row for p in parts for row in _read_errors(p / ERRORS_FILE)]
+    reasons: dict[str, int] = {}
+    for row in errors:
+        reasons[row["field"]] = reasons.get(row["field"], 0) + 1
+    samples = tables["samples"]
+    manifest = schema.make_manifest(
+        conv.dataset,
+        samples,
+        image_root=str(src),
+        converter=conv.name,
+        converter_version=conv.version,
+        source_files_sha256=state["source_files_sha256"],
+        conversion=state,
+        skipped=len(errors),
+        **conv.manifest_extra(src),
+    )
+    bodies = tables["bodies"] if tables["bodies"].num_rows else None
+    with schema.atomic_dataset_dir(out) as tmp:
+        schema.write_tables(tmp, manifest, samples, tables["instances"], bodies)
+        with open(tmp / ERRORS_FILE, "w", newline="") as f:
+            w = csv.DictWriter(f, ERROR_FIELDS)
+            w.writeheader()
+            w.writerows(errors)
+    shutil.rmtree(partial, ignore_errors=True)
+    return Summary(samples.num_rows, len(errors), reasons, out)

@@ -1,0 +1,128 @@
+"""FreiHAND (Zimmermann et al., ICCV 2019) -> unified format.
+
+Reads ``<split>_K.json`` ([N][3][3]), ``<split>_xyz.json`` ([N][21][3], metres, camera frame),
+``<split>_scale.json`` ([N], metres) and ``training_mano.json`` ([N][1][61], kept raw) beside
+``training/rgb/%08d.jpg``. Training images come in four versions sharing one annotation:
+image id = base id + N * v for v in (gs, hom, sample, auto); only versions whose image exists are
+converted; masks (``training/mask/%08d.jpg``) exist for the base id. The evaluation split needs the
+evaluation release (``evaluation_xyz.json``). Joint order is already canonical (identity map);
+all hands are right hands; 2D = projection of 3D through K, visibility unknown (state 3).
+Box: extent of the projected joints, clipped to the image (``keypoint_extent``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from data_tools.convert import register_converter
+from data_tools.convert.base import ConversionError, Converter, Record, check_finite, image_size
+from handkit.data.schema import STATE_UNKNOWN_VISIBILITY
+from handkit.skeleton import NUM_HAND_JOINTS
+
+VERSIONS = ("gs", "hom", "sample", "auto")
+
+
+@register_converter
+class FreiHAND(Converter):
+    name = "freihand"
+    dataset = "freihand"
+    version = "1"
+    splits = ("training", "evaluation")
+
+    def __init__(self) -> None:
+        self._anno: dict[tuple[Path, str], dict[str, Any]] = {}
+
+    def _files(self, src: Path, split: str) -> dict[str, Path]:
+        names = {"K": f"{split}_K.json", "xyz": f"{split}_xyz.json", "scale": f"{split}_scale.json"}
+        if split == "training":
+            names["mano"] = "training_mano.json"
+        return {k: src / v for k, v in names.items()}
+
+    def available_splits(self, src: Path) -> list[str]:
+        return [s for s in self.splits if (src / f"{s}_xyz.json").is_file()]
+
+    def annotation_files(self, src: Path) -> list[Path]:
+        return [p for s in self.splits for p in self._files(src, s).values() if p.is_file()]
+
+    def _load(self, src: Path, split: str) -> dict[str, Any]:
+        key = (src, split)
+        if key not in self._anno:
+            anno = {}
+            for field, path in self._files(src, split).items():
+                if not path.is_file():
+                    hint = " (part of the FreiHAND_pub_v2_eval release)" if split == "evaluation" else ""
+                    raise FileNotFoundError(f"{path}: missing FreiHAND annotation file{hint}")
+                try:
+                    anno[field] = json.loads(path.read_text())
+                except json.JSONDecodeError as e:
+                    raise ConversionError(path, "-", field, f"invalid JSON ({e})") from e
+            n = len(anno["K"])
+            for field, values in anno.items():
+                if len(values) != n:
+                    raise ConversionError(self._files(src, split)[field], "-", field, f"{len(values)} entries, K has {n}")
+            self._anno[key] = anno
+        return self._anno[key]
+
+    def items(self, src: Path, splits) -> list[list]:
+        out = []
+        for split in splits:
+            n = len(self._load(src, split)["K"])
+            rgb = src / split / "rgb"
+            present = set(p.name for p in rgb.iterdir()) if rgb.is_dir() else set()
+            versions = VERSIONS if split == "training" else VERSIONS[:1]
+            for v in range(len(versions)):
+                out += [[split, base, v] for base in range(n) if f"{base + n * v:08d}.jpg" in present]
+        return out
+
+    def convert(self, src: Path, item: list) -> Record:
+        split, base, v = item
+        anno = self._load(src, split)
+        files = self._files(src, split)
+        n = len(anno["K"])
+        image_id = base + n * v
+        rec = f"{base}"
+        K = check_finite(anno["K"][base], files["K"], rec, "K")
+        if K.shape != (3, 3):
+            raise ConversionError(files["K"], rec, "K", f"shape {K.shape}, expected (3, 3)")
+        xyz = np.asarray(anno["xyz"][base], dtype=object)
+        if xyz.shape != (NUM_HAND_JOINTS, 3):
+            raise ConversionError(files["xyz"], rec, "xyz", f"shape {xyz.shape}, expected ({NUM_HAND_JOINTS}, 3)")
+        kp3d = check_finite(xyz.astype(np.float64), files["xyz"], rec, "xyz") * 1000.0  # m -> mm
+        if (kp3d[:, 2] <= 0).any():
+            raise ConversionError(files["xyz"], rec, "xyz", "joint behind the camera (z <= 0)")
+        image_path = f"{split}/rgb/{image_id:08d}.jpg"
+        width, height = image_size(src / image_path, f"{split}/{image_id:08d}")
+        uvw = kp3d @ K.T
+        kp2d = uvw[:, :2] / uvw[:, 2:3]
+        lo = np.clip(kp2d.min(0), 0, [width, height])
+        hi = np.clip(kp2d.max(0), 0, [width, height])
+        mask = f"{split}/mask/{base:08d}.jpg"
+        extra = {"sample_version": (VERSIONS if split == "training" else VERSIONS[:1])[v], "base_id": base,
+                 "scale_m": float(anno["scale"][base])}
+        sid = f"freihand/{split}/{image_id:08d}"
+        sample = {
+            "sample_id": sid, "dataset": self.dataset, "split": split, "sequence": None, "frame_index": image_id,
+            "image_path": image_path, "image_width": width, "image_height": height,
+            "mask_path": mask if (src / mask).is_file() else None, "K": K, "extra": json.dumps(extra),
+        }
+        mano = None
+        if "mano" in anno:
+            mano = check_finite(np.asarray(anno["mano"][base], np.float64).reshape(-1), files["mano"], rec, "mano")
+            if mano.size != 61:
+                raise ConversionError(files["mano"], rec, "mano", f"{mano.size} values, expected 61")
+        state = np.full(NUM_HAND_JOINTS, STATE_UNKNOWN_VISIBILITY, np.uint8)
+        hand = {
+            "sample_id": sid, "instance_id": 0, "hand_side": "right", "side_source": "dataset_constant",
+            "bbox_xyxy": np.concatenate([lo, hi]), "bbox_source": "keypoint_extent",
+            "kp2d": kp2d, "kp2d_state": state, "kp3d": kp3d, "kp3d_state": state, "kp3d_frame": "color_camera",
+            "mano": mano,
+        }
+        return Record(sample, [hand])
+
+    def manifest_extra(self, src: Path) -> dict[str, Any]:
+        return {"mano": "raw 61 floats per hand (pose 48, shape 10, 3 more: v2 global translation, unverified)",
+                "sample_versions": list(VERSIONS)}

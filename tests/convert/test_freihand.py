@@ -1,0 +1,113 @@
+"""FreiHAND converter on a tiny fixture in the published layout; also the runner's resume,
+idempotence and --on-error behaviour."""
+
+import csv
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from data_tools.cli import main as data_main
+from data_tools.convert import ConversionError, create_converter, run_conversion
+from data_tools.convert.base import Converter
+from handkit.data.schema import read_dataset
+from handkit.data.validate import validate_dataset
+
+N = 3  # unique training samples
+K = [[[500.0, 0, 111.5], [0, 500.0, 111.5], [0, 0, 1]], [[450.0, 0, 112.0], [0, 455.0, 110.0], [0, 0, 1]],
+     [[480.0, 0, 111.0], [0, 480.0, 112.0], [0, 0, 1]]]
+
+
+def _xyz(i):
+    rng = np.random.default_rng(i)
+    return (np.array([0.0, 0.0, 0.5 + 0.05 * i]) + rng.uniform(-0.04, 0.04, (21, 3))).tolist()
+
+
+def make_freihand(root, bad_joint_count_at=None):
+    """FreiHAND_pub_v2 with N unique samples: versions gs for all, hom for sample 1; masks for all."""
+    xyz = [_xyz(i) for i in range(N)]
+    if bad_joint_count_at is not None:
+        xyz[bad_joint_count_at] = xyz[bad_joint_count_at][:20]
+    (root / "training" / "rgb").mkdir(parents=True)
+    (root / "training" / "mask").mkdir()
+    (root / "training_K.json").write_text(json.dumps(K))
+    (root / "training_xyz.json").write_text(json.dumps(xyz))
+    (root / "training_scale.json").write_text(json.dumps([0.03] * N))
+    (root / "training_mano.json").write_text(json.dumps([[list(np.arange(61) * 0.01 + i)] for i in range(N)]))
+    img = np.full((224, 224, 3), 90, np.uint8)
+    for image_id in [0, 1, 2, 1 + N]:
+        cv2.imwrite(str(root / "training" / "rgb" / f"{image_id:08d}.jpg"), img)
+    for base in range(N):
+        cv2.imwrite(str(root / "training" / "mask" / f"{base:08d}.jpg"), img[..., 0])
+    return root
+
+
+def test_converts_exact_values_and_validates(tmp_path):
+    src = make_freihand(tmp_path / "FreiHAND_pub_v2")
+    summary = run_conversion(create_converter("freihand"), src, tmp_path / "out", progress=False)
+    assert (summary.written, summary.skipped) == (4, 0)
+    ds = read_dataset(tmp_path / "out")
+    ids = ds.samples.column("sample_id").to_pylist()
+    assert ids == ["freihand/training/00000000", "freihand/training/00000001", "freihand/training/00000002",
+                   "freihand/training/00000004"]
+    kp3d = ds.array("instances", "kp3d")
+    assert np.allclose(kp3d[1], np.array(_xyz(1)) * 1000, atol=1e-3)  # metres -> mm, identity joint order
+    assert np.allclose(kp3d[3], kp3d[1])  # the "hom" version shares sample 1's annotation
+    uvw = kp3d[1] @ np.array(K[1]).T
+    assert np.allclose(ds.array("instances", "kp2d")[1], uvw[:, :2] / uvw[:, 2:], atol=1e-3)
+    assert set(ds.instances.column("hand_side").to_pylist()) == {"right"}
+    assert (ds.array("instances", "kp3d_state") == 3).all()
+    assert np.allclose(ds.array("instances", "mano")[2], np.arange(61) * 0.01 + 2, atol=1e-6)
+    assert json.loads(ds.samples.column("extra")[3].as_py())["sample_version"] == "hom"
+    assert ds.samples.column("mask_path")[3].as_py() == "training/mask/00000001.jpg"
+    assert ds.manifest["converter"] == "freihand" and len(ds.manifest["source_files_sha256"]) == 4
+    assert ds.manifest["image_root"] == str(src.resolve())
+    assert validate_dataset(tmp_path / "out") == []
+
+
+def test_bad_record_named_and_skip_writes_the_rest(tmp_path):
+    src = make_freihand(tmp_path / "raw", bad_joint_count_at=2)
+    with pytest.raises(ConversionError, match=r"training_xyz.json: record 2: field xyz"):
+        run_conversion(create_converter("freihand"), src, tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+    assert data_main(["convert", "freihand", "--src", str(src), "--out", str(tmp_path / "out"), "--on-error", "skip"]) == 0
+    ds = read_dataset(tmp_path / "out")
+    assert ds.samples.num_rows == 3 and ds.manifest["skipped"] == 1
+    rows = list(csv.DictReader(open(tmp_path / "out" / "errors.csv")))
+    assert [(r["record"], r["field"]) for r in rows] == [("2", "xyz")] and rows[0]["file"].endswith("training_xyz.json")
+
+
+def test_killed_conversion_resumes_to_the_clean_result(tmp_path, monkeypatch):
+    src = make_freihand(tmp_path / "raw")
+    clean = run_conversion(create_converter("freihand"), src, tmp_path / "clean", shard_size=1, progress=False)
+    calls = {"n": 0}
+    original = type(create_converter("freihand")).convert
+
+    def dying(self, src_, item):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt  # killed mid-way, after two shards
+        return original(self, src_, item)
+
+    monkeypatch.setattr(type(create_converter("freihand")), "convert", dying)
+    with pytest.raises(KeyboardInterrupt):
+        run_conversion(create_converter("freihand"), src, tmp_path / "out", shard_size=1, progress=False)
+    assert not (tmp_path / "out").exists() and (tmp_path / ".out.partial" / "shards" / "00001").is_dir()
+    monkeypatch.setattr(type(create_converter("freihand")), "convert", original)
+    calls["n"] = 0
+    resumed = run_conversion(create_converter("freihand"), src, tmp_path / "out", shard_size=1, progress=False)
+    assert resumed.written == clean.written
+    a, b = read_dataset(tmp_path / "clean"), read_dataset(tmp_path / "out")
+    assert a.samples.equals(b.samples) and a.instances.equals(b.instances)
+    assert not (tmp_path / ".out.partial").exists()
+    # idempotent: a second run finds the output up to date
+    again = run_conversion(create_converter("freihand"), src, tmp_path / "out", shard_size=1, progress=False)
+    assert again.up_to_date and again.written == clean.written
+
+
+def test_registry_names_every_converter():
+    from data_tools.convert import CONVERTERS
+
+    for name, cls in CONVERTERS.items():
+        assert issubclass(cls, Converter) and cls.name == name and cls.splits and cls.dataset
