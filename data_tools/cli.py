@@ -144,7 +144,40 @@ def _add_convert(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_convert)
 
 
-SUBCOMMANDS = (_add_validate, _add_stats, _add_preview, _add_synth, _add_convert)
+def _export_coco(args: argparse.Namespace, console: Console) -> int:
+    from data_tools.coco import export_coco
+
+    counts = export_coco(args.dir, args.out, side_mode=args.side_as)
+    _say(console, f"wrote {args.out}: {counts['images']} images, {counts['annotations']} hands")
+    return 0
+
+
+def _add_export_coco(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export-coco", help="write COCO keypoint JSON (CVAT, Label Studio, FiftyOne)")
+    p.add_argument("dir", help="dataset folder")
+    p.add_argument("--out", required=True, help="output .json")
+    p.add_argument("--side-as", choices=("category", "attribute"), default="category",
+                   help="hand side as the COCO category (left/right/unknown) or as an attribute of 'hand'")
+    p.set_defaults(func=_export_coco)
+
+
+def _import_coco(args: argparse.Namespace, console: Console) -> int:
+    from data_tools.coco import import_coco
+
+    counts = import_coco(args.json, args.out, image_root=args.image_root)
+    _say(console, f"wrote {args.out}: {counts['samples']} samples, {counts['instances']} hands")
+    return 0
+
+
+def _add_import_coco(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("import-coco", help="build a dataset folder from COCO keypoint JSON")
+    p.add_argument("json", help="COCO .json (e.g. from export-coco, edited in a labelling tool)")
+    p.add_argument("--out", required=True, help="output dataset folder")
+    p.add_argument("--image-root", default=None, help="folder the file_name paths are relative to")
+    p.set_defaults(func=_import_coco)
+
+
+SUBCOMMANDS = (_add_validate, _add_stats, _add_preview, _add_synth, _add_convert, _add_export_coco, _add_import_coco)
 
 
 def build_parser() -> argparse.ArgumentParser:
