@@ -24,22 +24,24 @@ def _xyz(i):
     return (np.array([0.0, 0.0, 0.5 + 0.05 * i]) + rng.uniform(-0.04, 0.04, (21, 3))).tolist()
 
 
-def make_freihand(root, bad_joint_count_at=None):
-    """FreiHAND_pub_v2 with N unique samples: versions gs for all, hom for sample 1; masks for all."""
-    xyz = [_xyz(i) for i in range(N)]
+def make_freihand(root, bad_joint_count_at=None, n=N, all_versions=False):
+    """FreiHAND_pub_v2 with n unique samples: version gs for all and hom for sample 1 (or all four
+    versions of every sample); masks for all."""
+    xyz = [_xyz(i) for i in range(n)]
     if bad_joint_count_at is not None:
         xyz[bad_joint_count_at] = xyz[bad_joint_count_at][:20]
     (root / "training" / "rgb").mkdir(parents=True)
     (root / "training" / "mask").mkdir()
-    (root / "training_K.json").write_text(json.dumps(K))
+    (root / "training_K.json").write_text(json.dumps([K[i % len(K)] for i in range(n)]))
     (root / "training_xyz.json").write_text(json.dumps(xyz))
-    (root / "training_scale.json").write_text(json.dumps([0.03] * N))
-    (root / "training_mano.json").write_text(json.dumps([[list(np.arange(61) * 0.01 + i)] for i in range(N)]))
-    img = np.full((224, 224, 3), 90, np.uint8)
-    for image_id in [0, 1, 2, 1 + N]:
-        cv2.imwrite(str(root / "training" / "rgb" / f"{image_id:08d}.jpg"), img)
-    for base in range(N):
-        cv2.imwrite(str(root / "training" / "mask" / f"{base:08d}.jpg"), img[..., 0])
+    (root / "training_scale.json").write_text(json.dumps([0.03] * n))
+    (root / "training_mano.json").write_text(json.dumps([[list(np.arange(61) * 0.01 + i)] for i in range(n)]))
+    ok, jpg = cv2.imencode(".jpg", np.full((224, 224, 3), 90, np.uint8))
+    image_ids = range(4 * n) if all_versions else [*range(n), 1 + n]
+    for image_id in image_ids:
+        (root / "training" / "rgb" / f"{image_id:08d}.jpg").write_bytes(jpg.tobytes())
+    for base in range(n):
+        (root / "training" / "mask" / f"{base:08d}.jpg").write_bytes(jpg.tobytes())
     return root
 
 
