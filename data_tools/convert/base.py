@@ -10,6 +10,7 @@ listed in ``errors.csv`` instead.
 
 from __future__ import annotations
 
+import abc
 import csv
 import dataclasses
 import hashlib
@@ -49,7 +50,7 @@ class Record:
     body: dict[str, Any] | None = None
 
 
-class Converter:
+class Converter(abc.ABC):
     """Base class of one dataset's converter (one module per dataset, see ``data_tools.convert``).
 
     Subclasses set ``name`` (registry key), ``dataset`` (the ``dataset`` column), ``version`` (bump
@@ -63,21 +64,21 @@ class Converter:
     version: str = "1"
     splits: tuple[str, ...] = ()
 
+    @abc.abstractmethod
     def annotation_files(self, src: Path) -> list[Path]:
         """The annotation files whose sha256 the manifest records."""
-        raise NotImplementedError
 
     def available_splits(self, src: Path) -> list[str]:
         """The splits present under ``src`` (converted when ``--split`` is not given)."""
         return list(self.splits)
 
+    @abc.abstractmethod
     def items(self, src: Path, splits: Sequence[str]) -> list[Any]:
         """Cheap, deterministic list of JSON-serialisable record keys of ``splits``."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def convert(self, src: Path, item: Any) -> Record:
         """Convert one record; raise :class:`ConversionError` for bad input."""
-        raise NotImplementedError
 
     def manifest_extra(self, src: Path) -> dict[str, Any]:
         """Dataset-specific manifest entries (conventions, units, which reading of an unverified fact)."""
