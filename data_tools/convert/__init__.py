@@ -28,4 +28,13 @@ def create_converter(name: str) -> Converter:
 __all__ = ["CONVERTERS", "ConversionError", "Converter", "Record", "Summary", "create_converter", "register_converter", "run_conversion"]
 
 # converter modules register themselves on import
-from data_tools.convert import freihand  # noqa: E402,F401
+from data_tools.convert import (  # noqa: E402,F401
+    dexter_object,
+    egodexter,
+    egohands,
+    fingerspelling5,
+    freihand,
+    ganerated,
+    oxford,
+    rhd,
+)

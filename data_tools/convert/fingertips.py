@@ -1,0 +1,134 @@
+"""Shared reading of the Dexter+Object and EgoDexter fingertip annotations (5 tips per frame).
+
+Text format (both datasets): one line per frame; entries separated by ``;``, coordinates by ``,``
+(spaces allowed); the first 5 entries are the tips thumb, index, middle, ring, little (more entries
+may follow and are ignored). Blank lines are skipped, as the reference reader (Minimal-Hand-pytorch,
+``pandas.read_table``) does; line ``i`` belongs to the ``i``-th frame of the sorted image listing.
+Tips fill canonical joints 4, 8, 12, 16, 20; all other joints have state 0. Annotated tips have
+state 3 (visibility unknown), missing ones state 0.
+
+Hand box (``keypoint_extent``): the extent of the valid projected tips grown on every side by
+``max(BOX_MARGIN_MIN_PX, BOX_MARGIN_FRAC * longer side)`` and clipped to the image -- an approximate
+hand box, since the tips alone do not cover the palm.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from data_tools.convert.base import ConversionError
+from handkit.data.schema import STATE_UNKNOWN_VISIBILITY
+from handkit.skeleton import FINGER_TIPS, NUM_HAND_JOINTS
+
+NUM_TIPS = 5
+IMAGE_SUFFIXES = (".png", ".bmp", ".jpg", ".jpeg")
+BOX_MARGIN_FRAC = 0.25
+BOX_MARGIN_MIN_PX = 20.0
+BOX_RULE = (f"extent of the valid projected fingertips grown by max({BOX_MARGIN_MIN_PX:g} px, "
+            f"{BOX_MARGIN_FRAC:g} x longer side) on every side, clipped to the image")
+
+
+def read_lines(path: Path) -> list[str]:
+    """The non-blank lines of an annotation text file (FileNotFoundError naming it when absent)."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: missing fingertip annotation file")
+    return [line for line in path.read_text().splitlines() if line.strip()]
+
+
+def parse_tips(line: str, dim: int, file: str | os.PathLike, record: str, field: str) -> np.ndarray:
+    """First 5 ``;``-entries of ``line`` as (5, dim) float64; an empty coordinate becomes NaN,
+    a written NaN / inf is a ConversionError."""
+    entries = line.split(";")
+    if len(entries) < NUM_TIPS:
+        raise ConversionError(file, record, field, f"{len(entries)} entries, expected >= {NUM_TIPS} fingertips")
+    out = np.full((NUM_TIPS, dim), np.nan)
+    for k, entry in enumerate(entries[:NUM_TIPS]):
+        coords = entry.split(",")
+        if len(coords) != dim:
+            raise ConversionError(file, record, field, f"tip {k}: {len(coords)} coordinates, expected {dim}")
+        for d, c in enumerate(coords):
+            c = c.strip()
+            if c:
+                try:
+                    out[k, d] = float(c)
+                except ValueError as e:
+                    raise ConversionError(file, record, field, f"tip {k}: {c!r} is not a number") from e
+                if not np.isfinite(out[k, d]):
+                    raise ConversionError(file, record, field, f"tip {k}: {c!r} is NaN or inf")
+    return out
+
+
+def list_frames(folder: Path) -> list[str]:
+    """Sorted image file names (png / bmp / jpg) in ``folder``; frame index = position."""
+    if not folder.is_dir():
+        return []
+    return sorted(p.name for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def rigid(rt: list[list[float]]) -> np.ndarray:
+    """3x4 [R|t] (t in mm) -> 4x4."""
+    T = np.eye(4)
+    T[:3] = np.asarray(rt, np.float64)
+    return T
+
+
+def depth_header(path: Path, record: str) -> tuple[int, int, str]:
+    """(width, height, depth_encoding) from the depth image header: 16-bit -> ``uint16_mm``
+    (millimetres unverified), anything else ``unknown``."""
+    try:
+        with Image.open(path) as im:
+            mode, size = im.mode, im.size
+    except (OSError, ValueError) as e:
+        raise ConversionError(path, record, "depth", f"unreadable depth image ({e})") from e
+    return size[0], size[1], "uint16_mm" if mode.startswith("I;16") else "unknown"
+
+
+def tips_instance(sample_id: str, tips: np.ndarray, valid: np.ndarray, K: np.ndarray, width: int, height: int,
+                  file: str | os.PathLike, record: str) -> dict | None:
+    """One left hand from 5 tips (mm, colour camera frame) and their validity; None when none is valid.
+    kp2d = projection through the colour ``K``; unannotated joints are NaN with state 0."""
+    if not valid.any():
+        return None
+    if (tips[valid, 2] <= 0).any():
+        raise ConversionError(file, record, "3D", "fingertip behind the colour camera (z <= 0)")
+    uvw = tips[valid] @ K.T
+    uv = uvw[:, :2] / uvw[:, 2:3]
+    idx = np.asarray(FINGER_TIPS)[valid]
+    kp3d = np.full((NUM_HAND_JOINTS, 3), np.nan)
+    kp2d = np.full((NUM_HAND_JOINTS, 2), np.nan)
+    state = np.zeros(NUM_HAND_JOINTS, np.uint8)
+    kp3d[idx], kp2d[idx], state[idx] = tips[valid], uv, STATE_UNKNOWN_VISIBILITY
+    lo, hi = uv.min(0), uv.max(0)
+    margin = max(BOX_MARGIN_MIN_PX, BOX_MARGIN_FRAC * float((hi - lo).max()))
+    size = np.array([width, height], np.float64)
+    lo, hi = np.clip(lo - margin, 0, size), np.clip(hi + margin, 0, size)
+    if (hi <= lo).any():
+        raise ConversionError(file, record, "bbox", f"fingertips {uv.round(1).tolist()} project outside the "
+                              f"{width}x{height} image")
+    return {
+        "sample_id": sample_id, "instance_id": 0, "hand_side": "left", "side_source": "dataset_constant",
+        "bbox_xyxy": np.concatenate([lo, hi]), "bbox_source": "keypoint_extent",
+        "kp2d": kp2d, "kp2d_state": state, "kp3d": kp3d, "kp3d_state": state, "kp3d_frame": "color_camera",
+    }
+
+
+def median_reprojection_px(tips3d: list[np.ndarray], tips2d: list[np.ndarray], K: np.ndarray) -> float | None:
+    """Median distance (px) between ``tips2d`` and the projection of ``tips3d`` through ``K`` over the
+    given tips (each list holds (n, 3) / (n, 2) arrays of valid tips); None when there are none."""
+    if not tips3d:
+        return None
+    xyz, uv = np.concatenate(tips3d), np.concatenate(tips2d)
+    ok = xyz[:, 2] > 0
+    if not ok.any():
+        return None
+    uvw = xyz[ok] @ K.T
+    return round(float(np.median(np.linalg.norm(uvw[:, :2] / uvw[:, 2:3] - uv[ok], axis=1))), 3)
+
+
+def tips_json(values: np.ndarray) -> list[list[float | None]]:
+    """(5, d) array -> nested list for ``extra`` (NaN, i.e. an empty field, -> null)."""
+    return [[None if np.isnan(v) else float(v) for v in row] for row in values]
