@@ -5,11 +5,9 @@ defaults:
   - paths: default
   - hydra: default
   - data: null           # a data config (e.g. data=synth_crops); default: the run's own data config
+  - protocol: as_trained # rhd | rhd_minimal_hand | freihand | do_ed; or single keys, protocol.alignment=...
   - _self_
 
 ckpt_path: ???
 split: test
-# Overrides of the task's metric settings; null keeps the run's own. e.g. protocol.alignment=procrustes
-protocol:
-  alignment: null        # none | root_scale | root_ratio | procrustes | centroid_scale
 seed: 0

@@ -62,6 +62,19 @@ def test_train_resume_eval_report(tmp_path, synth_crops):
     assert read_metrics(out)["protocol"]["alignment"] == "procrustes"
     assert aligned["metrics"]["test"]["mean_epe_mm"] < plain["metrics"]["test"]["mean_epe_mm"]
 
+    # fingertip protocol on a converted EgoDexter fixture (5 annotated 3D joints per hand)
+    from data_tools.convert import create_converter, run_conversion
+    from tests.convert.test_egodexter import make_egodexter
+
+    ed = tmp_path / "ed_unified"
+    run_conversion(create_converter("egodexter"), make_egodexter(tmp_path / "EgoDexter"), ed, progress=False)
+    out = tmp_path / "eval_ed"
+    over = [f"ckpt_path={ckpt}", "protocol=do_ed", "data=pose3d_folder", f"data.root={ed}", "data.min_joints3d=1",
+            "data.input_size=32"]
+    rec = evaluate(compose_config("eval", over, out))
+    assert rec["protocol"]["name"] == "do_ed_fingertips" and rec["protocol"]["keypoints"] == [4, 8, 12, 16, 20]
+    assert 0.0 <= rec["metrics"]["test"]["auc_20_50"] <= 1.0 and "test/mean_pose" in rec["metrics"]
+
     # comparison table over the two runs
     rep = tmp_path / "reports"
     assert report_main(["ablation", str(runs["pose3d_baseline"]), str(runs["pose3d_full"]), "--out", str(rep)]) == 0

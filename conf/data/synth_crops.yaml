@@ -11,6 +11,7 @@ root_joint: middle_mcp
 scale_bone: middle_mcp_pip
 cache_images: false
 canonical_side: right    # mirror left hands into right hands (null: keep both sides)
+min_joints3d: 21         # hands need this many annotated 3D joints (1: fingertip-only eval sets)
 augment:
   hflip: 0.0
   scale: 0.1

@@ -12,7 +12,13 @@ optimizer:
   milestones: [30, 60]
   gamma: 0.1
   interval: epoch
-metric:
-  alignment: root_scale   # none | root_scale (RHD: GT root + GT scale bone) | root_ratio | procrustes | centroid_scale
+metric:                  # the evaluation protocol (handkit.tasks.pose3d.score_pose3d); handkit-eval protocol=... swaps it
+  name: handkit_root_scale
+  alignment: root_scale   # none | root_scale (GT root + GT scale bone) | root_ratio | procrustes | centroid_scale
   root_joint: ${data.root_joint}
   scale_bone: ${data.scale_bone}
+  palm_root: false        # RHD reference: score the wrist / middle-MCP midpoint instead of the wrist
+  keypoints: null         # indices scored (null: all 21)
+  curve_mm: [0.0, 50.0, 20]
+  auc_mm: [[20.0, 50.0, 15], [0.0, 50.0, 20]]
+  min_valid_points: 1

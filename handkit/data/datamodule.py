@@ -54,8 +54,12 @@ class Pose3DDataset(Dataset):
     """Hand crops with 2D heatmap and normalised 3D targets, one item per annotated hand.
 
     Item keys: ``image`` (3, S, S) float32; ``heatmaps`` (21, S/stride, S/stride); ``joints3d``
-    (21, 3) root-relative / scale-bone units; ``joint_valid`` (21,) bool; ``kp3d_mm`` (21, 3);
+    (21, 3) root-relative / scale-bone units; ``joint_valid`` (21,) bool, joints with a usable 3D
+    target (annotated, and the hand's root and scale bone annotated); ``kp3d_valid`` (21,) bool,
+    annotated 3D joints (what metrics score); ``kp3d_mm`` (21, 3), NaN where not annotated;
     ``root_mm`` (3,); ``scale_mm`` (); ``side`` index into skeleton.SIDES (after any flip).
+    Hands need at least ``min_joints3d`` annotated 3D joints (21 for training; 5 fingertips suffice
+    to evaluate on Dexter+Object / EgoDexter).
 
     ``canonical_side="right"`` mirrors every left hand (crop and 3D x) into a right hand before
     augmentation, as FreiHAND-style single-side training does; ``None`` keeps both sides.
@@ -74,6 +78,7 @@ class Pose3DDataset(Dataset):
         augment: AugmentConfig | None,
         cache_images: bool,
         canonical_side: str | None,
+        min_joints3d: int = NUM_HAND_JOINTS,
     ):
         self.ds = ds
         samples = ds.samples
@@ -82,15 +87,16 @@ class Pose3DDataset(Dataset):
         row_of = {sid: i for i, sid in enumerate(samples.column("sample_id").to_pylist())}
         kp3d_state = column_array(inst, "instances", "kp3d_state")
         sample_ids = inst.column("sample_id").to_pylist()
-        has3d = (kp3d_state > 0).all(axis=1)
+        has3d = (kp3d_state > 0).sum(axis=1) >= min_joints3d
         keep = np.array([split_of.get(s) == split for s in sample_ids]) & has3d
         self.index = np.flatnonzero(keep)
         if len(self.index) == 0:
-            raise ValueError(f"{ds.root}: no hands with full 3D annotation in split {split!r}")
+            raise ValueError(f"{ds.root}: no hands with >= {min_joints3d} annotated 3D joints in split {split!r}")
         self.sample_rows = np.array([row_of[sample_ids[i]] for i in self.index])
         self.kp2d = column_array(inst, "instances", "kp2d")[self.index]
         self.kp2d_state = column_array(inst, "instances", "kp2d_state")[self.index]
         self.kp3d = column_array(inst, "instances", "kp3d")[self.index]
+        self.kp3d_valid = kp3d_state[self.index] > 0
         self.boxes = column_array(inst, "instances", "bbox_xyxy")[self.index]
         self.sides = np.array([SIDES.index(s) for s in np.asarray(inst.column("hand_side").to_pylist())[self.index]])
         self.image_paths = samples.column("image_path").to_pylist()
@@ -128,7 +134,15 @@ class Pose3DDataset(Dataset):
         if flipped:
             kp3d[:, 0] *= -1.0
             side = SIDE_SWAP[side]
-        joints3d, root_mm, scale_mm = normalize_root_relative(kp3d, ROOT_JOINTS[self.root_joint], REFERENCE_BONES[self.scale_bone])
+        root, bone = ROOT_JOINTS[self.root_joint], REFERENCE_BONES[self.scale_bone]
+        kp3d_valid = self.kp3d_valid[i]
+        if kp3d_valid[[root, *bone]].all():  # normalised targets need the root and the scale bone
+            joints3d, root_mm, scale_mm = normalize_root_relative(kp3d, root, bone)
+            joint_valid = kp3d_valid
+        else:
+            joints3d, root_mm, scale_mm = np.zeros_like(kp3d), np.full(3, np.nan), np.full(1, np.nan)
+            joint_valid = np.zeros(NUM_HAND_JOINTS, bool)
+        joints3d = np.where(joint_valid[:, None], joints3d, 0.0)
         hm_size = self.input_size // self.stride
         hm_pts = to_heatmap_coords(out["keypoints"], self.stride)
         valid2d = (self.kp2d_state[i] > 0) & np.isfinite(hm_pts).all(axis=1)
@@ -137,12 +151,17 @@ class Pose3DDataset(Dataset):
             "image": to_tensor_image(out["image"]),
             "heatmaps": heatmaps,
             "joints3d": joints3d.astype(np.float32),
-            "joint_valid": np.ones(NUM_HAND_JOINTS, bool),
+            "joint_valid": joint_valid,
+            "kp3d_valid": kp3d_valid,
             "kp3d_mm": kp3d.astype(np.float32),
             "root_mm": root_mm.reshape(3).astype(np.float32),
             "scale_mm": np.float32(scale_mm.item()),
             "side": SIDES.index(side),
         }
+
+
+STAGE_SPLITS = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",),
+                None: ("train", "val", "test")}
 
 
 @dataclasses.dataclass
@@ -170,6 +189,7 @@ class Pose3DDataModule(L.LightningDataModule):
         splits: dict[str, str] | None = None,
         cache_images: bool = False,
         canonical_side: str | None = "right",
+        min_joints3d: int = NUM_HAND_JOINTS,
         synth: dict[str, Any] | None = None,
     ):
         super().__init__()
@@ -185,29 +205,35 @@ class Pose3DDataModule(L.LightningDataModule):
             scale_bone=scale_bone,
             cache_images=cache_images,
             canonical_side=canonical_side,
+            min_joints3d=min_joints3d,
         )
         self.augment = AugmentConfig(**augment) if augment is not None else None  # None: no augmentation
         self.splits = _Splits(**(splits or {}))
         self.synth = synth
         self.datasets: dict[str, Pose3DDataset] = {}
+        self._table: HandDataset | None = None
 
     def prepare_data(self) -> None:
         ensure_dataset(self.root, self.synth)
 
     def setup(self, stage: str | None = None) -> None:
-        if self.datasets:
-            return
-        ds = read_dataset(ensure_dataset(self.root, self.synth))
-        for name in ("train", "val", "test"):
-            split = getattr(self.splits, name)
+        """Build the datasets this stage needs (fit: train + val, validate: val, test: test)."""
+        for name in STAGE_SPLITS[stage]:
+            self._dataset(name)
+
+    def _dataset(self, name: str) -> Pose3DDataset:
+        if name not in self.datasets:
+            if self._table is None:
+                self._table = read_dataset(ensure_dataset(self.root, self.synth))
             self.datasets[name] = Pose3DDataset(
-                ds, split, augment=self.augment if name == "train" else None, **self.item_args
+                self._table, getattr(self.splits, name), augment=self.augment if name == "train" else None,
+                **self.item_args,
             )
+        return self.datasets[name]
 
     def mean_pose(self) -> np.ndarray:
         """(21, 3) mean normalised training pose: the "mean pose" reference predictor."""
-        self.setup()
-        tr = self.datasets["train"]
+        tr = self._dataset("train")
         a = self.item_args
         kp3d = tr.kp3d.copy()
         if tr.canonical_side:

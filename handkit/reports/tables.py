@@ -56,6 +56,9 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
     order = list(POSE3D_ABLATION_FIG9)
     records = sorted(records, key=lambda r: order.index(r["experiment"]) if r["experiment"] in order else len(order))
     protocol = records[0].get("protocol", {}) if records else {}
+    names = {r.get("protocol", {}).get("name") for r in records}
+    if len(names) > 1:
+        raise ValueError(f"runs were scored by different protocols {sorted(map(str, names))}; report them separately")
     for rec in records:
         m = rec["metrics"].get(stage)
         if m is None:
@@ -97,7 +100,7 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
     df = pd.DataFrame(rows).astype({"steps": "Int64"})
     datasets = sorted({r["dataset"] for r in records})
     notes = [
-        f"ours: {stage} split of {', '.join(datasets)}; alignment `{protocol.get('alignment')}` "
+        f"ours: {stage} split of {', '.join(datasets)}; protocol `{protocol.get('name')}`, alignment `{protocol.get('alignment')}` "
         f"(root `{protocol.get('root_joint')}`, scale bone `{protocol.get('scale_bone')}`), "
         "AUC over 20-50 mm in 15 thresholds, per-keypoint EvalUtil averaging (handkit.metrics.pose3d).",
         "paper: Fig. 9 of paper A, trained and tested on FreiHAND at full size; ours are the runs listed, "

@@ -11,7 +11,36 @@ from torch import nn
 
 from handkit.losses import pose3d_total_loss
 from handkit.metrics.pose3d import align_prediction, pose3d_metrics
-from handkit.skeleton import REFERENCE_BONES, ROOT_JOINTS
+from handkit.skeleton import MIDDLE_MCP, REFERENCE_BONES, ROOT_JOINTS
+
+
+def score_pose3d(pred_norm: np.ndarray, gt_mm: np.ndarray, vis: np.ndarray, protocol: dict[str, Any]) -> dict:
+    """Score normalised predictions (N, 21, 3) against GT mm by an evaluation protocol.
+
+    protocol keys: ``alignment`` (:func:`handkit.metrics.pose3d.align_prediction`), ``root_joint``,
+    ``scale_bone`` (the training normalisation), ``palm_root`` (RHD reference: joint 0 of GT and
+    prediction replaced by the wrist / middle-MCP midpoint after alignment), ``keypoints`` (indices
+    scored, null = all 21), ``curve_mm`` and ``auc_mm`` (EvalUtil grids), ``min_valid_points``.
+    """
+    vis = vis & np.isfinite(gt_mm).all(-1)
+    gt = np.nan_to_num(gt_mm)
+    aligned = align_prediction(
+        pred_norm, gt, mode=protocol["alignment"], root=ROOT_JOINTS[protocol["root_joint"]],
+        scale_bone=REFERENCE_BONES[protocol["scale_bone"]], vis=vis,
+    )
+    if protocol.get("palm_root"):
+        both = vis[:, 0] & vis[:, MIDDLE_MCP]
+        for a in (aligned, gt):
+            a[:, 0] = np.where(both[:, None], 0.5 * (a[:, 0] + a[:, MIDDLE_MCP]), a[:, 0])
+        vis = vis.copy()
+        vis[:, 0] &= both
+    kps = list(protocol.get("keypoints") or range(gt.shape[1]))
+    return pose3d_metrics(
+        aligned[:, kps], gt[:, kps], vis[:, kps], align="none",
+        curve_mm=tuple(protocol.get("curve_mm", (0.0, 50.0, 20))),
+        auc_mm=[tuple(r) for r in protocol.get("auc_mm", ((20.0, 50.0, 15), (0.0, 50.0, 20)))],
+        min_valid_points=int(protocol.get("min_valid_points", 1)),
+    )
 
 
 class Pose3DTask(L.LightningModule):
@@ -20,9 +49,8 @@ class Pose3DTask(L.LightningModule):
     model: a network returning the dict of :class:`handkit.models.pose3dnet.Pose3DNet`.
     loss: keyword arguments of :func:`handkit.losses.pose3d_total_loss` (lambdas, use_bone_loss).
     optimizer: ``lr``, ``weight_decay``, ``milestones`` (epochs), ``gamma``.
-    metric: ``alignment`` (see :func:`handkit.metrics.pose3d.align_prediction`), ``root_joint``,
-    ``scale_bone`` (must match the DataModule's target normalisation). The prediction is brought to
-    mm by that alignment, then :func:`handkit.metrics.pose3d.pose3d_metrics` (EvalUtil) scores it.
+    metric: the evaluation protocol, see :func:`score_pose3d` (``root_joint`` / ``scale_bone`` must
+    match the DataModule's target normalisation).
     monitor: the metric checkpointing maximises.
     """
 
@@ -42,7 +70,8 @@ class Pose3DTask(L.LightningModule):
         self.loss_args = dict(loss)
         self.optim_args = dict(optimizer)
         self.metric_args = dict(metric)
-        self.mean_pose: np.ndarray | None = None
+        # the training set's mean normalised pose, saved with the checkpoint (the "mean pose" reference)
+        self.register_buffer("mean_pose", torch.full((21, 3), float("nan")))
         self._eval: dict[str, dict[str, list[np.ndarray]]] = {}
 
     def forward(self, images: torch.Tensor) -> dict[str, Any]:
@@ -62,42 +91,21 @@ class Pose3DTask(L.LightningModule):
 
     # ----------------------------------------------------------------- evaluation
     def on_fit_start(self) -> None:
-        self._set_mean_pose()
-
-    def on_test_start(self) -> None:
-        self._set_mean_pose()
-
-    def on_validation_start(self) -> None:
-        self._set_mean_pose()
-
-    def _set_mean_pose(self) -> None:
         dm = getattr(self.trainer, "datamodule", None)
-        if self.mean_pose is None and dm is not None and hasattr(dm, "mean_pose"):
-            self.mean_pose = dm.mean_pose()
-
-    def _to_mm(self, pred_norm: np.ndarray, gt_mm: np.ndarray) -> np.ndarray:
-        """Normalised root-relative prediction -> mm by the configured alignment with the GT."""
-        return align_prediction(
-            pred_norm,
-            gt_mm,
-            mode=self.metric_args["alignment"],
-            root=ROOT_JOINTS[self.metric_args["root_joint"]],
-            scale_bone=REFERENCE_BONES[self.metric_args["scale_bone"]],
-        )
+        if dm is not None and hasattr(dm, "mean_pose"):
+            self.mean_pose.copy_(torch.as_tensor(dm.mean_pose()))
 
     def _eval_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
         out, terms = self._loss(batch)
         self.log(f"{stage}/loss", terms["loss"], batch_size=len(batch["image"]), prog_bar=stage == "val")
-        gt = batch["kp3d_mm"].cpu().numpy()
-        vis = batch["joint_valid"].cpu().numpy()
         preds = {stage: out["joints3d"].detach().float().cpu().numpy()}
-        if self.mean_pose is not None:
-            preds[f"{stage}/mean_pose"] = np.broadcast_to(self.mean_pose, gt.shape)
+        if torch.isfinite(self.mean_pose).all():
+            preds[f"{stage}/mean_pose"] = np.broadcast_to(self.mean_pose.cpu().numpy(), preds[stage].shape)
         for key, pred in preds.items():
             acc = self._eval.setdefault(key, {"pred": [], "gt": [], "vis": []})
-            acc["pred"].append(self._to_mm(pred, gt))
-            acc["gt"].append(gt)
-            acc["vis"].append(vis)
+            acc["pred"].append(pred)
+            acc["gt"].append(batch["kp3d_mm"].cpu().numpy())
+            acc["vis"].append(batch["kp3d_valid"].cpu().numpy())
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         self._eval_step("val", batch)
@@ -108,7 +116,7 @@ class Pose3DTask(L.LightningModule):
     def _finish(self, stage: str) -> None:
         for key in [k for k in self._eval if k == stage or k.startswith(stage + "/")]:
             acc = {name: np.concatenate(v) for name, v in self._eval.pop(key).items()}
-            m = pose3d_metrics(acc["pred"], acc["gt"], acc["vis"], align="none")
+            m = score_pose3d(acc["pred"], acc["gt"], acc["vis"], self.metric_args)
             self.log_dict({f"{key}/{k}": float(v) for k, v in m.items() if isinstance(v, float)}, prog_bar=False)
             self.curves[key] = {"thresholds_mm": m["thresholds_mm"], "pck_curve": m["pck_curve"]}
 

@@ -1,0 +1,8 @@
+# Keep the run's own metric settings; single keys can still be overridden (protocol.alignment=procrustes).
+name: null
+alignment: null
+palm_root: null
+keypoints: null
+curve_mm: null
+auc_mm: null
+min_valid_points: null

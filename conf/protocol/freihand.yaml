@@ -1,0 +1,8 @@
+# FreiHAND official eval.py: scale-normalised Procrustes (reflections allowed), 0-50 mm, 100 steps.
+name: freihand_procrustes
+alignment: procrustes
+palm_root: false
+keypoints: null
+curve_mm: [0.0, 50.0, 100]
+auc_mm: [[0.0, 50.0, 100], [20.0, 50.0, 15]]
+min_valid_points: 1
