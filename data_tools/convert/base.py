@@ -84,6 +84,10 @@ class Converter(abc.ABC):
         """Dataset-specific manifest entries (conventions, units, which reading of an unverified fact)."""
         return {}
 
+    def options(self) -> dict[str, Any]:
+        """The converter's settings that change its output (JSON values); part of the resume state."""
+        return {}
+
 
 # --------------------------------------------------------------------------- helpers for converters
 def image_size(path: Path, record: str) -> tuple[int, int]:
@@ -132,13 +136,17 @@ class Summary:
         return f"wrote {self.written} samples to {self.out}; skipped {self.skipped} ({why})"
 
 
-def _state(conv: Converter, src: Path, splits: Sequence[str], n_items: int, shard_size: int) -> dict[str, Any]:
+def _state(conv: Converter, src: Path, splits: Sequence[str], items: list, shard_size: int, on_error: str) -> dict[str, Any]:
+    """Everything the output depends on: a partial or finished conversion is reused only if it matches."""
     return {
         "converter": conv.name,
         "converter_version": conv.version,
+        "options": conv.options(),
+        "on_error": on_error,
         "source_root": str(src),
         "splits": list(splits),
-        "items": n_items,
+        "items": len(items),
+        "items_sha256": hashlib.sha256(json.dumps(items).encode()).hexdigest(),
         "shard_size": shard_size,
         "source_files_sha256": {str(p.relative_to(src)): sha256_file(p) for p in conv.annotation_files(src)},
     }
@@ -181,11 +189,11 @@ def run_conversion(
     if unknown:
         raise ValueError(f"{conv.name}: unknown splits {sorted(unknown)}; choose from {list(conv.splits)}")
     items = conv.items(src, splits)
-    state = _state(conv, src, splits, len(items), shard_size)
+    state = _state(conv, src, splits, items, shard_size, on_error)
     if (out / "manifest.json").is_file():
         old = json.loads((out / "manifest.json").read_text())
         if old.get("conversion") == state:
-            return Summary(sum(old["splits"].values()), 0, {}, out, up_to_date=True)
+            return Summary(sum(old["splits"].values()), int(old.get("skipped", 0)), {}, out, up_to_date=True)
     partial = out.with_name(f".{out.name}.partial")
     shards = partial / "shards"
     if partial.exists():

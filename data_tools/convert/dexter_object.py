@@ -61,6 +61,9 @@ class DexterObject(Converter):
         self.flip_xy = flip_xy
         self._seq: dict[tuple[Path, str], dict[str, Any]] = {}
 
+    def options(self) -> dict:
+        return {"flip_xy": self.flip_xy}
+
     def _sequences(self, src: Path) -> list[str]:
         return [s for s in SEQUENCES if (src / "data" / s / "color").is_dir()]
 

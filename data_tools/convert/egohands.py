@@ -90,7 +90,7 @@ class EgoHands(Converter):
                 raise FileNotFoundError(f"{path}: missing EgoHands metadata.mat")
             try:
                 video = scipy.io.loadmat(path)["video"][0]
-            except (OSError, ValueError, KeyError) as e:
+            except (OSError, ValueError, KeyError, NotImplementedError, scipy.io.matlab.MatReadError) as e:
                 raise ConversionError(path, "-", "video", f"unreadable metadata ({e!r})") from e
             missing = {"video_id", "labelled_frames", *VIDEO_INFO} - set(video.dtype.names or ())
             if missing:

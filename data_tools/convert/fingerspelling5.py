@@ -37,6 +37,9 @@ class Fingerspelling5(Converter):
     splits = ("train", "test")
     TEST_SUBJECTS: tuple[str, ...] = ("E",)
 
+    def options(self) -> dict:
+        return {"test_subjects": list(self.TEST_SUBJECTS)}
+
     def _root(self, src: Path) -> str:
         """Path prefix of the subject folders relative to ``src``."""
         return "dataset5/" if (src / "dataset5").is_dir() else ""

@@ -50,6 +50,9 @@ class GANerated(Converter):
     #: "<group>/<folder>" held out as the "val" split (Idein's choice; GANerated has no official split).
     val_folders: tuple[str, ...] = ("noObject/0001", "noObject/0002", "noObject/0003")
 
+    def options(self) -> dict:
+        return {"val_folders": list(self.val_folders)}
+
     def _folders(self, src: Path) -> list[str]:
         """Sorted "<group>/<folder>" sequence names present under ``src/data``."""
         out = []

@@ -123,7 +123,7 @@ class Oxford(Converter):
         width, height = image_size(src / image_path, rec)
         try:
             boxes = scipy.io.loadmat(file)["boxes"]
-        except (OSError, ValueError, KeyError) as e:
+        except (OSError, ValueError, KeyError, NotImplementedError, scipy.io.matlab.MatReadError) as e:
             raise ConversionError(file, rec, "boxes", f"unreadable annotation ({e!r})") from e
         sid = f"oxford/{split}/{stem}"
         hands = [{"sample_id": sid, "instance_id": k,

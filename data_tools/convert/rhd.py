@@ -12,7 +12,7 @@ the row block). With ``RHD(hands="dominant")`` only the hand with more mask pixe
 2..17, right 18..33; a tie goes to the right hand, as in hand3d's BinaryDbReader) is kept, and only
 if it has a visible keypoint (``mask_pixels``); without a mask the hand with more visible keypoints
 (``visible_count``). A sample whose hands are all invisible is kept without instances.
-Box: extent of the hand's mask pixel centres (``mask_extent``) when the mask has pixels of that
+Box: pixel-edge extent of the hand's mask pixels, centres +-0.5 (``mask_extent``) when the mask has pixels of that
 hand, else of its visible keypoints clipped to the image (``keypoint_extent``). A mask PNG read as
 three channels uses its first channel. Depth: RG8 PNG, depth_m = (R*256 + G) / 65535 * 5
 (``rhd_rg8_5m``).
@@ -53,9 +53,10 @@ class RHD(Converter):
         if hands not in HAND_MODES:
             raise ValueError(f"hands must be one of {HAND_MODES}, got {hands!r}")
         self.hands = hands
-        if hands != "visible":
-            self.version = f"{type(self).version}-{hands}"  # a different output: never resumed into
         self._anno: dict[tuple[Path, str], dict[int, Any]] = {}
+
+    def options(self) -> dict:
+        return {"hands": self.hands}
 
     def _anno_file(self, src: Path, split: str) -> Path:
         return src / split / f"anno_{split}.pickle"
@@ -152,7 +153,7 @@ class RHD(Converter):
             hand_px = pixels[hand["side"]]
             if hand_px is not None and hand_px.any():
                 ys, xs = np.nonzero(hand_px)
-                box = np.array([xs.min(), ys.min(), xs.max(), ys.max()], np.float64)
+                box = np.array([xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5], np.float64)
                 bbox_source = "mask_extent"
             else:
                 vis = kp2d[hand["visible"]]

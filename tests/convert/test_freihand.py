@@ -113,3 +113,17 @@ def test_registry_names_every_converter():
 
     for name, cls in CONVERTERS.items():
         assert issubclass(cls, Converter) and cls.name == name and cls.splits and cls.dataset
+
+
+def test_state_covers_options_on_error_and_the_items(tmp_path):
+    """A finished output is reused only for the same items, options and error policy."""
+    src = make_freihand(tmp_path / "raw", bad_joint_count_at=2)
+    out = tmp_path / "out"
+    skipped = run_conversion(create_converter("freihand"), src, out, on_error="skip", progress=False)
+    again = run_conversion(create_converter("freihand"), src, out, on_error="skip", progress=False)
+    assert again.up_to_date and again.skipped == skipped.skipped == 1
+    with pytest.raises(ConversionError):  # a stricter policy is a new conversion, not "up to date"
+        run_conversion(create_converter("freihand"), src, out, on_error="fail", progress=False)
+    (src / "training" / "rgb" / "00000004.jpg").unlink()  # same annotations, different image set
+    fewer = run_conversion(create_converter("freihand"), src, out, on_error="skip", progress=False)
+    assert not fewer.up_to_date and fewer.written == 2

@@ -113,7 +113,8 @@ def test_converts_exact_values_and_validates(tmp_path):
     assert np.allclose(kp3d[1][20], anno[0]["xyz"][21 + 17] * 1000, atol=1e-3)
     assert inst["bbox_source"] == ["mask_extent", "mask_extent", "mask_extent", "keypoint_extent"]
     boxes = ds.array("instances", "bbox_xyxy")
-    assert np.allclose(boxes[:3], [[40, 50, 139, 169], [200, 210, 229, 249], [100, 60, 180, 140]])
+    # pixel-edge extent of the mask pixels (centres +-0.5)
+    assert np.allclose(boxes[:3], [[39.5, 49.5, 139.5, 169.5], [199.5, 209.5, 229.5, 249.5], [99.5, 59.5, 180.5, 140.5]])
     vis = kp2d[3][list(VISIBLE[keys[3]])]
     assert np.allclose(boxes[3], np.concatenate([vis.min(0), vis.max(0)]).clip(0, 320), atol=1e-3)
     samples = ds.samples.to_pydict()
@@ -134,6 +135,9 @@ def test_dominant_hand_option(tmp_path):
         ("rhd/training/00000", "left", "mask_pixels"), ("rhd/training/00001", "right", "mask_pixels"),
         ("rhd/evaluation/00000", "left", "visible_count")]
     assert validate_dataset(tmp_path / "out") == []
+    # the option is part of the conversion state: switching it rebuilds the same output folder
+    summary = run_conversion(RHD(), src, tmp_path / "out", progress=False)
+    assert not summary.up_to_date and read_dataset(tmp_path / "out").instances.num_rows == 4
     with pytest.raises(ValueError, match="hands must be one of"):
         RHD(hands="both")
 
