@@ -146,6 +146,8 @@ class DexterObject(Converter):
         extensions = sorted({Path(f).suffix for s in self._sequences(src) for f in self._load(src, s)["color"]})
         return {
             "sequences": self._sequences(src),
+            # frames and annotation lines are paired by position: unequal counts mean a shifted pairing
+            "counts": {s: {k: len(v) for k, v in self._load(src, s).items()} for s in self._sequences(src)},
             "color_frames": f"sorted listing of data/<Seq>/color, frame index = position; extensions {extensions}",
             "xy_reading": ("x, y negated, then depth->colour [R|t] (Minimal-Hand; unverified)" if self.flip_xy
                            else "depth->colour [R|t] on the values as stored"),

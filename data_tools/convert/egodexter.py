@@ -136,6 +136,8 @@ class EgoDexter(Converter):
     def manifest_extra(self, src: Path) -> dict[str, Any]:
         return {
             "sequences": self._sequences(src),
+            # frames and annotation lines are paired by position: unequal counts mean a shifted pairing
+            "counts": {s: {k: len(v) for k, v in self._load(src, s).items()} for s in self._sequences(src)},
             "frames": "sorted listing of data/<Seq>/{color,depth,color_on_depth}, frame index = position",
             "depth_K_assumed_sr300": K_DEPTH_ASSUMED.tolist(),
             "depth_2d_vs_3d_median_px": self._depth_k_check(src),
