@@ -28,14 +28,13 @@ from typing import Any
 import numpy as np
 
 from data_tools.convert import register_converter
-from data_tools.convert.base import ConversionError, Converter, Record, image_size
+from data_tools.convert.base import ConversionError, Record, image_size
 from data_tools.convert.fingertips import (
+    FingertipSequences,
     BOX_RULE,
     depth_header,
-    list_frames,
     median_reprojection_px,
     parse_tips,
-    read_lines,
     rigid,
     tips_instance,
     tips_json,
@@ -51,43 +50,22 @@ FLIP = np.array([-1.0, -1.0, 1.0])
 
 
 @register_converter
-class DexterObject(Converter):
+class DexterObject(FingertipSequences):
     name = "dexter_object"
     dataset = "dexter_object"
     version = "1"
-    splits = ("test",)
+    sequences = SEQUENCES
 
     def __init__(self, flip_xy: bool = True) -> None:
+        super().__init__()
         self.flip_xy = flip_xy
-        self._seq: dict[tuple[Path, str], dict[str, Any]] = {}
 
     def options(self) -> dict:
         return {"flip_xy": self.flip_xy}
 
-    def _sequences(self, src: Path) -> list[str]:
-        return [s for s in SEQUENCES if (src / "data" / s / "color").is_dir()]
-
     def _files(self, src: Path, seq: str) -> dict[str, Path]:
         folder = src / "data" / seq / "annotations"
         return {"2D": folder / f"{seq}2D.txt", "3D": folder / f"{seq}3D.txt"}
-
-    def available_splits(self, src: Path) -> list[str]:
-        return list(self.splits) if self._sequences(src) else []
-
-    def annotation_files(self, src: Path) -> list[Path]:
-        return [p for s in self._sequences(src) for p in self._files(src, s).values() if p.is_file()]
-
-    def _load(self, src: Path, seq: str) -> dict[str, Any]:
-        key = (src, seq)
-        if key not in self._seq:
-            data = {field: read_lines(path) for field, path in self._files(src, seq).items()}
-            data["color"] = list_frames(src / "data" / seq / "color")
-            data["depth"] = list_frames(src / "data" / seq / "depth")
-            self._seq[key] = data
-        return self._seq[key]
-
-    def items(self, src: Path, splits) -> list[list]:
-        return [[seq, i] for seq in self._sequences(src) for i in range(len(self._load(src, seq)["color"]))]
 
     def _tips(self, src: Path, seq: str, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Raw (5, 3) file-frame mm and (5, 2) depth px of frame ``i``."""
@@ -147,7 +125,7 @@ class DexterObject(Converter):
         return {
             "sequences": self._sequences(src),
             # frames and annotation lines are paired by position: unequal counts mean a shifted pairing
-            "counts": {s: {k: len(v) for k, v in self._load(src, s).items()} for s in self._sequences(src)},
+            "counts": self.counts(src),
             "color_frames": f"sorted listing of data/<Seq>/color, frame index = position; extensions {extensions}",
             "xy_reading": ("x, y negated, then depth->colour [R|t] (Minimal-Hand; unverified)" if self.flip_xy
                            else "depth->colour [R|t] on the values as stored"),

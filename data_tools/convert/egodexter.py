@@ -27,14 +27,13 @@ from typing import Any
 import numpy as np
 
 from data_tools.convert import register_converter
-from data_tools.convert.base import ConversionError, Converter, Record, image_size
+from data_tools.convert.base import ConversionError, Record, image_size
 from data_tools.convert.fingertips import (
+    FingertipSequences,
     BOX_RULE,
     depth_header,
-    list_frames,
     median_reprojection_px,
     parse_tips,
-    read_lines,
     rigid,
     tips_instance,
     tips_json,
@@ -49,39 +48,16 @@ FOLDERS = ("color", "depth", "color_on_depth")
 
 
 @register_converter
-class EgoDexter(Converter):
+class EgoDexter(FingertipSequences):
     name = "egodexter"
     dataset = "egodexter"
     version = "1"
-    splits = ("test",)
-
-    def __init__(self) -> None:
-        self._seq: dict[tuple[Path, str], dict[str, Any]] = {}
-
-    def _sequences(self, src: Path) -> list[str]:
-        return [s for s in SEQUENCES if (src / "data" / s / "color").is_dir()]
+    sequences = SEQUENCES
+    frame_folders = FOLDERS
 
     def _files(self, src: Path, seq: str) -> dict[str, Path]:
         folder = src / "data" / seq
         return {"2D": folder / "annotation.txt", "3D": folder / "annotation.txt_3D.txt"}
-
-    def available_splits(self, src: Path) -> list[str]:
-        return list(self.splits) if self._sequences(src) else []
-
-    def annotation_files(self, src: Path) -> list[Path]:
-        return [p for s in self._sequences(src) for p in self._files(src, s).values() if p.is_file()]
-
-    def _load(self, src: Path, seq: str) -> dict[str, Any]:
-        key = (src, seq)
-        if key not in self._seq:
-            data = {field: read_lines(path) for field, path in self._files(src, seq).items()}
-            for folder in FOLDERS:
-                data[folder] = list_frames(src / "data" / seq / folder)
-            self._seq[key] = data
-        return self._seq[key]
-
-    def items(self, src: Path, splits) -> list[list]:
-        return [[seq, i] for seq in self._sequences(src) for i in range(len(self._load(src, seq)["color"]))]
 
     def _tips(self, src: Path, seq: str, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Raw (5, 3) depth-frame mm (NaN = empty field), (5, 2) depth px and the (5,) valid mask of frame i."""
@@ -137,7 +113,7 @@ class EgoDexter(Converter):
         return {
             "sequences": self._sequences(src),
             # frames and annotation lines are paired by position: unequal counts mean a shifted pairing
-            "counts": {s: {k: len(v) for k, v in self._load(src, s).items()} for s in self._sequences(src)},
+            "counts": self.counts(src),
             "frames": "sorted listing of data/<Seq>/{color,depth,color_on_depth}, frame index = position",
             "depth_K_assumed_sr300": K_DEPTH_ASSUMED.tolist(),
             "depth_2d_vs_3d_median_px": self._depth_k_check(src),

@@ -14,13 +14,15 @@ hand box, since the tips alone do not cover the palm.
 
 from __future__ import annotations
 
+import abc
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from PIL import Image
 
-from data_tools.convert.base import ConversionError
+from data_tools.convert.base import ConversionError, Converter
 from handkit.data.schema import STATE_UNKNOWN_VISIBILITY
 from handkit.skeleton import FINGER_TIPS, NUM_HAND_JOINTS
 
@@ -132,3 +134,46 @@ def median_reprojection_px(tips3d: list[np.ndarray], tips2d: list[np.ndarray], K
 def tips_json(values: np.ndarray) -> list[list[float | None]]:
     """(5, d) array -> nested list for ``extra`` (NaN, i.e. an empty field, -> null)."""
     return [[None if np.isnan(v) else float(v) for v in row] for row in values]
+
+
+class FingertipSequences(Converter):
+    """The shared part of the fingertip-only sequence datasets (Dexter+Object, EgoDexter): sequence
+    folders ``data/<Seq>/`` with frame folders, and per-sequence 2D / 3D annotation text files whose
+    lines pair with the sorted frames by position."""
+
+    sequences: tuple[str, ...] = ()
+    frame_folders: tuple[str, ...] = ("color", "depth")
+    splits = ("test",)
+
+    def __init__(self) -> None:
+        self._seq: dict[tuple[Path, str], dict[str, Any]] = {}
+
+    @abc.abstractmethod
+    def _files(self, src: Path, seq: str) -> dict[str, Path]:
+        """{"2D": path, "3D": path} of sequence ``seq``."""
+
+    def _sequences(self, src: Path) -> list[str]:
+        return [s for s in self.sequences if (src / "data" / s / "color").is_dir()]
+
+    def available_splits(self, src: Path) -> list[str]:
+        return list(self.splits) if self._sequences(src) else []
+
+    def annotation_files(self, src: Path) -> list[Path]:
+        return [p for s in self._sequences(src) for p in self._files(src, s).values() if p.is_file()]
+
+    def _load(self, src: Path, seq: str) -> dict[str, Any]:
+        """Annotation lines ("2D", "3D") and sorted frame file names (one key per frame folder)."""
+        key = (src, seq)
+        if key not in self._seq:
+            data = {field: read_lines(path) for field, path in self._files(src, seq).items()}
+            for folder in self.frame_folders:
+                data[folder] = list_frames(src / "data" / seq / folder)
+            self._seq[key] = data
+        return self._seq[key]
+
+    def items(self, src: Path, splits) -> list[list]:
+        return [[seq, i] for seq in self._sequences(src) for i in range(len(self._load(src, seq)["color"]))]
+
+    def counts(self, src: Path) -> dict[str, dict[str, int]]:
+        """Frames and annotation lines per sequence: unequal counts mean a shifted pairing."""
+        return {s: {k: len(v) for k, v in self._load(src, s).items()} for s in self._sequences(src)}
