@@ -99,8 +99,12 @@ def image_size(path: Path, record: str) -> tuple[int, int]:
         raise ConversionError(path, record, "image", f"unreadable image ({e})") from e
 
 
-def check_finite(values: np.ndarray, file: str | os.PathLike, record: str, field: str) -> np.ndarray:
-    a = np.asarray(values, np.float64)
+def check_finite(values: Any, file: str | os.PathLike, record: str, field: str) -> np.ndarray:
+    """``values`` as a float64 array; ConversionError when ragged, non-numeric, NaN or inf."""
+    try:
+        a = np.asarray(values, np.float64)
+    except (TypeError, ValueError) as e:
+        raise ConversionError(file, record, field, f"not a numeric array ({e})") from e
     if not np.isfinite(a).all():
         raise ConversionError(file, record, field, "contains NaN or inf")
     return a

@@ -102,7 +102,7 @@ class FreiHAND(Converter):
         hi = np.clip(kp2d.max(0), 0, [width, height])
         mask = f"{split}/mask/{base:08d}.jpg"
         extra = {"sample_version": (VERSIONS if split == "training" else VERSIONS[:1])[v], "base_id": base,
-                 "scale_m": float(anno["scale"][base])}
+                 "scale_m": float(check_finite(anno["scale"][base], files["scale"], rec, "scale"))}
         sid = f"freihand/{split}/{image_id:08d}"
         sample = {
             "sample_id": sid, "dataset": self.dataset, "split": split, "sequence": None, "frame_index": image_id,
@@ -111,7 +111,7 @@ class FreiHAND(Converter):
         }
         mano = None
         if "mano" in anno:
-            mano = check_finite(np.asarray(anno["mano"][base], np.float64).reshape(-1), files["mano"], rec, "mano")
+            mano = check_finite(anno["mano"][base], files["mano"], rec, "mano").reshape(-1)
             if mano.size != 61:
                 raise ConversionError(files["mano"], rec, "mano", f"{mano.size} values, expected 61")
         state = np.full(NUM_HAND_JOINTS, STATE_UNKNOWN_VISIBILITY, np.uint8)

@@ -95,7 +95,7 @@ class Oxford(Converter):
             yx = np.asarray(struct[c], dtype=object).reshape(-1)
             if yx.size != 2:
                 raise ConversionError(file, rec, c, f"{yx.size} values, expected [y, x]")
-            corners.append(check_finite(yx.astype(np.float64), file, rec, c)[::-1] - 1.0)
+            corners.append(check_finite(yx, file, rec, c)[::-1] - 1.0)
         obb = np.array(corners)
         lo, hi = obb.min(0), obb.max(0)
         check_box_inside(np.concatenate([lo, hi]), width, height, file, rec)

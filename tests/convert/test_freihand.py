@@ -80,6 +80,15 @@ def test_bad_record_named_and_skip_writes_the_rest(tmp_path):
     assert [(r["record"], r["field"]) for r in rows] == [("2", "xyz")] and rows[0]["file"].endswith("training_xyz.json")
 
 
+def test_ragged_intrinsics_are_a_named_error(tmp_path):
+    src = make_freihand(tmp_path / "raw")
+    K_bad = json.loads((src / "training_K.json").read_text())
+    K_bad[1][2] = [0, 1]  # a ragged 3x3
+    (src / "training_K.json").write_text(json.dumps(K_bad))
+    with pytest.raises(ConversionError, match=r"training_K.json: record 1: field K: not a numeric array"):
+        run_conversion(create_converter("freihand"), src, tmp_path / "out", progress=False)
+
+
 def test_killed_conversion_resumes_to_the_clean_result(tmp_path, monkeypatch):
     src = make_freihand(tmp_path / "raw")
     clean = run_conversion(create_converter("freihand"), src, tmp_path / "clean", shard_size=1, progress=False)
