@@ -7,17 +7,16 @@ Run: ``python benchmarks/bench_convert.py [--samples 2500]``; writes ``reports/c
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for tests.*
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for tests.* and benchmarks.*
 
 from data_tools.convert import create_converter, run_conversion  # noqa: E402
 from tests.convert.test_freihand import make_freihand  # noqa: E402
+from benchmarks.machine import machine_line  # noqa: E402
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
@@ -44,8 +43,7 @@ def main() -> None:
         "| --- | ---: | ---: | ---: |",
         f"| freihand | {n} | {seconds:.2f} | {n / seconds:,.0f} |",
         "",
-        f"Machine: {os.cpu_count()} logical CPUs; {platform.platform()}; Python {platform.python_version()}; "
-        f"load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}.",
+        machine_line(),
         "",
     ]
     REPORTS.mkdir(exist_ok=True)

@@ -14,7 +14,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse
-import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -22,20 +22,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from data_tools.preview import write_preview
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
+
+from benchmarks.machine import machine_line  # noqa: E402
+from data_tools.preview import write_preview  # noqa: E402
 from handkit.data.synth import generate_dataset, render_sample
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main() -> None:
@@ -90,11 +83,7 @@ def main() -> None:
         "| --- | ---: | ---: | ---: | ---: |",
         *[f"| {k} | {a:.1f} | {b:.1f} | {c:.1f} | {d:.1f} |" for k, a, b, c, d in rows],
         "",
-        f"Load average during the run (1, 5, 15 min): {', '.join(f'{x:.2f}' for x in os.getloadavg())}.",
-        (
-            f"Machine: {_cpu_name()}, {os.cpu_count()} logical CPUs; {platform.platform()}; Python "
-            f"{platform.python_version()}, numpy {np.__version__}, OpenCV {cv2.__version__}."
-        ),
+        f"{machine_line()} numpy {np.__version__}, OpenCV {cv2.__version__}.",
         "",
     ]
     (REPORTS / "synth_speed.md").write_text("\n".join(lines))

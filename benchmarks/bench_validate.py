@@ -8,17 +8,16 @@ Run: ``python benchmarks/bench_validate.py [--samples 25000] [--per-sample 4]``;
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for tests.*
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for tests.* and benchmarks.*
 
 from handkit.data.validate import validate_dataset
 from tests.test_validate import many_hands_dataset
+from benchmarks.machine import machine_line  # noqa: E402
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
@@ -49,8 +48,7 @@ def main() -> None:
         "| ---: | ---: | ---: |",
         f"| {n} | {best:.2f} | {n / best:,.0f} |",
         "",
-        f"Machine: {os.cpu_count()} logical CPUs; {platform.platform()}; Python {platform.python_version()}; "
-        f"load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}.",
+        machine_line(),
         "",
     ]
     REPORTS.mkdir(exist_ok=True)
