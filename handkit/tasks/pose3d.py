@@ -35,12 +35,8 @@ def score_pose3d(pred_norm: np.ndarray, gt_mm: np.ndarray, vis: np.ndarray, prot
         vis = vis.copy()
         vis[:, 0] &= both
     kps = list(protocol.get("keypoints") or range(gt.shape[1]))
-    return pose3d_metrics(
-        aligned[:, kps], gt[:, kps], vis[:, kps], align="none",
-        curve_mm=tuple(protocol.get("curve_mm", (0.0, 50.0, 20))),
-        auc_mm=[tuple(r) for r in protocol.get("auc_mm", ((20.0, 50.0, 15), (0.0, 50.0, 20)))],
-        min_valid_points=int(protocol.get("min_valid_points", 1)),
-    )
+    grids = {k: protocol[k] for k in ("curve_mm", "auc_mm", "min_valid_points") if protocol.get(k) is not None}
+    return pose3d_metrics(aligned[:, kps], gt[:, kps], vis[:, kps], align="none", **grids)
 
 
 class Pose3DTask(L.LightningModule):
