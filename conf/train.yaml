@@ -13,6 +13,7 @@ defaults:
   - hydra: default
   - experiment: null
   - preset: paper
+  - optional preset_task@_global_: ${preset}_${task}   # per-task part of the preset
   - _self_
 
 experiment_name: ${hydra:runtime.choices.experiment}

@@ -1,0 +1,28 @@
+# @package _global_
+# 3DHandPoseNet shrunk to learn within minutes on 2 CPU cores: 64x64 crops (16x16 heatmaps),
+# 32-channel hourglasses, a few hundred steps, and a smaller, easier synthetic set cached in
+# memory (palm / back views within 40 degrees instead of any orientation).
+data:
+  input_size: 64
+  batch_size: 32
+  num_workers: 0
+  sigma: 1.0
+  cache_images: true
+  synth:
+    n: 3000
+    image_size: 128
+    max_tilt_deg: 40
+model:
+  channels: 32
+  hourglass_depth: 3
+  part_channels: 16
+  fc_hidden: 128
+  dropout: 0.1
+task:
+  optimizer:
+    lr: 2.0e-3
+    milestones: [600]
+    interval: step
+trainer:
+  max_steps: 800
+  val_check_interval: 200
