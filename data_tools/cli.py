@@ -111,12 +111,27 @@ def _add_synth(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_synth)
 
 
+def _parse_options(pairs: list[str] | None) -> dict:
+    """``["split_rule=random", "test_fraction=0.1"]`` -> ``{"split_rule": "random", "test_fraction": 0.1}``
+    (values parsed as JSON when they are JSON, else kept as strings)."""
+    options = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--option expects KEY=VALUE, got {pair!r}")
+        try:
+            options[key] = json.loads(value)
+        except json.JSONDecodeError:
+            options[key] = value
+    return options
+
+
 def _convert(args: argparse.Namespace, console: Console) -> int:
     from data_tools.convert import create_converter, run_conversion
     from handkit.data.validate import validate_dataset
 
     summary = run_conversion(
-        create_converter(args.name), args.src, args.out, splits=args.split, on_error=args.on_error,
+        create_converter(args.name, **_parse_options(args.option)), args.src, args.out, splits=args.split, on_error=args.on_error,
         shard_size=args.shard_size,
     )
     _say(console, str(summary))
@@ -141,6 +156,8 @@ def _add_convert(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", action="append", default=None, help="split(s) to convert (default: all)")
     p.add_argument("--on-error", choices=("fail", "skip"), default="fail", help="bad records: stop, or skip and list")
     p.add_argument("--shard-size", type=int, default=1000, help="records per resumable shard")
+    p.add_argument("--option", action="append", default=None, metavar="KEY=VALUE",
+                   help="converter option (repeatable), e.g. egohands split_rule=random, rhd hands=dominant")
     p.set_defaults(func=_convert)
 
 

@@ -19,10 +19,14 @@ def register_converter(cls: type[Converter]) -> type[Converter]:
     return cls
 
 
-def create_converter(name: str) -> Converter:
+def create_converter(name: str, **options) -> Converter:
+    """The converter ``name`` built with its keyword ``options`` (e.g. ``split_rule="random"`` for egohands)."""
     if name not in CONVERTERS:
         raise KeyError(f"unknown converter {name!r}; choose from {sorted(CONVERTERS)}")
-    return CONVERTERS[name]()
+    try:
+        return CONVERTERS[name](**options)
+    except TypeError as e:
+        raise ValueError(f"converter {name!r}: bad options {options} ({e})") from e
 
 
 __all__ = ["CONVERTERS", "ConversionError", "Converter", "Record", "Summary", "create_converter", "register_converter", "run_conversion"]

@@ -14,6 +14,13 @@ Splits: the official ICCV 2015 "Main Split" by video name (TEST 8 / VALID 4 / TR
 metadata.mat lists the videos alphabetically (unverified); when all 48 videos are present the
 converter checks that assumption and records the result in the manifest (``main_split_check``).
 
+With ``split_rule="random"`` (``--option split_rule=random``) frames are instead assigned at random,
+as many third-party conversions do (e.g. 10 % test): each labelled frame (video id, position k in
+``labelled_frames``) falls in ``test`` / ``val`` / ``train`` by a seeded hash, so the split is
+deterministic, independent of which other frames are present, and mixes frames of one video across
+splits (optimistic numbers: neighbouring frames are near-duplicates). Do not compare its AP with
+official-split results; the manifest records the rule.
+
 Polygon: kept, 0-based (``xy - 1``), not clipped. Box: the official getBoundingBoxes rule on the
 1-based polygon, ``x0 = max(1, round(min x))``, ``x1 = min(W, round(max x))`` (same for y, Matlab
 round = half away from zero), an inclusive 1-based pixel range. It is converted to 0-based
@@ -24,6 +31,7 @@ image header (1280 x 720 in the release), not a hard-coded size.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -48,6 +56,7 @@ MAIN_SPLIT_INDEX = {
     "test": "100000000010100000010000000000100100010000010000",
     "val": "000000100000010000000000000100000000000000000010",
 }
+SPLIT_RULES = ("official", "random")
 VIDEO_INFO = ("partner_video_id", "ego_viewer_id", "partner_id", "location_id", "activity_id")
 
 
@@ -76,8 +85,31 @@ class EgoHands(Converter):
     version = "1"
     splits = ("train", "val", "test")
 
-    def __init__(self) -> None:
+    def __init__(self, split_rule: str = "official", test_fraction: float = 0.1, val_fraction: float = 0.0,
+                 seed: int = 0) -> None:
+        """``split_rule``: "official" (ICCV 2015 Main Split by video) or "random" (per frame, fractions below)."""
+        if split_rule not in SPLIT_RULES:
+            raise ValueError(f"split_rule must be one of {SPLIT_RULES}, got {split_rule!r}")
+        if not (0.0 <= test_fraction and 0.0 <= val_fraction and test_fraction + val_fraction < 1.0):
+            raise ValueError(f"need 0 <= test_fraction, val_fraction and a sum < 1, got {test_fraction}, {val_fraction}")
+        self.split_rule, self.test_fraction, self.val_fraction, self.seed = split_rule, test_fraction, val_fraction, seed
         self._videos: dict[Path, dict[str, Any]] = {}
+
+    def options(self) -> dict:
+        if self.split_rule == "official":
+            return {"split_rule": "official"}
+        return {"split_rule": "random", "test_fraction": self.test_fraction, "val_fraction": self.val_fraction,
+                "seed": self.seed}
+
+    def split_of(self, video_id: str, k: int) -> str:
+        """The split of the ``k``-th labelled frame of ``video_id`` under this converter's rule."""
+        if self.split_rule == "official":
+            return official_split(video_id)
+        digest = hashlib.sha256(f"{self.seed}/{video_id}/{k}".encode()).digest()
+        u = int.from_bytes(digest[:8], "big") / 2.0**64
+        if u < self.test_fraction:
+            return "test"
+        return "val" if u < self.test_fraction + self.val_fraction else "train"
 
     def annotation_files(self, src: Path) -> list[Path]:
         return [src / METADATA]
@@ -98,13 +130,15 @@ class EgoHands(Converter):
             self._videos[src] = {_mat_str(v["video_id"]): v for v in video}
         return self._videos[src]
 
+    def _all_items(self, src: Path) -> list[list]:
+        return [[vid, k] for vid, v in self._load(src).items() for k in range(v["labelled_frames"].size)]
+
     def available_splits(self, src: Path) -> list[str]:
-        present = {official_split(v) for v in self._load(src)}
+        present = {self.split_of(vid, k) for vid, k in self._all_items(src)}
         return [s for s in self.splits if s in present]
 
     def items(self, src: Path, splits) -> list[list]:
-        return [[vid, k] for vid, v in self._load(src).items() if official_split(vid) in splits
-                for k in range(v["labelled_frames"].size)]
+        return [[vid, k] for vid, k in self._all_items(src) if self.split_of(vid, k) in splits]
 
     def _hand(self, poly: np.ndarray, width: int, height: int, file: Path, rec: str, field: str) -> dict:
         """One hand from its 1-based Nx2 [x y] polygon: 0-based polygon and the official box."""
@@ -150,7 +184,7 @@ class EgoHands(Converter):
                               **self._hand(poly, width, height, file, rec, field)})
         extra = {f: _mat_str(video[f]) for f in VIDEO_INFO}
         sample = {
-            "sample_id": sid, "dataset": self.dataset, "split": official_split(video_id),
+            "sample_id": sid, "dataset": self.dataset, "split": self.split_of(video_id, k),
             "sequence": video_id, "frame_index": frame_num, "image_path": image_path,
             "image_width": width, "image_height": height, "extra": json.dumps(extra),
         }
@@ -173,6 +207,8 @@ class EgoHands(Converter):
             "bbox_rule": "getBoundingBoxes: x0=max(1,round(min x)), x1=min(W,round(max x)) (same for y, "
                          "W x H from the image header), 1-based inclusive -> 0-based "
                          "[x0-1.5, y0-1.5, x1-0.5, y1-0.5]",
-            "split_rule": "official ICCV 2015 Main Split by video name",
+            "split_rule": ("official ICCV 2015 Main Split by video name" if self.split_rule == "official" else
+                           f"random per frame (seeded hash of seed/video_id/k): test {self.test_fraction}, "
+                           f"val {self.val_fraction}, seed {self.seed}; not comparable with the official split"),
             "main_split_check": self._split_check(src),
         }

@@ -122,3 +122,32 @@ def test_bad_polygon_named_and_skip_writes_the_rest(tmp_path):
     assert [(r["record"], r["field"]) for r in rows] == [("CARDS_COURTYARD_B_T/frame_0206", "myleft")]
     assert rows[0]["file"].endswith("metadata.mat")
     assert validate_dataset(tmp_path / "out") == []
+
+
+def test_random_frame_split_option(tmp_path):
+    src = make_egohands(tmp_path / "raw")
+    conv = create_converter("egohands", split_rule="random", test_fraction=0.5, val_fraction=0.25, seed=3)
+    run_conversion(conv, src, tmp_path / "out", progress=False)
+    ds = read_dataset(tmp_path / "out")
+    samples = ds.samples.to_pandas()
+    expected = [conv.split_of(vid, k) for vid, frames in VIDEOS.items() for k in range(len(frames))]
+    assert sorted(samples["split"]) == sorted(expected)
+    # the hash is per (seed, video, k): another seed moves at least one of the frames over many seeds
+    assert len({tuple(create_converter("egohands", split_rule="random", test_fraction=0.5, seed=s).split_of(v, 0)
+                      for v in VIDEOS) for s in range(8)}) > 1
+    assert ds.manifest["split_rule"].startswith("random per frame")
+    assert validate_dataset(tmp_path / "out") == []
+    with pytest.raises(ValueError, match="split_rule"):
+        create_converter("egohands", split_rule="by_location")
+
+
+def test_cli_passes_converter_options(tmp_path):
+    from data_tools.cli import main
+
+    src = make_egohands(tmp_path / "raw")
+    rc = main(["convert", "egohands", "--src", str(src), "--out", str(tmp_path / "out"),
+               "--option", "split_rule=random", "--option", "test_fraction=0.99"])
+    assert rc == 0
+    ds = read_dataset(tmp_path / "out")
+    assert set(ds.samples.column("split").to_pylist()) <= {"test", "train"}
+    assert "test 0.99" in ds.manifest["split_rule"]
