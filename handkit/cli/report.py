@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from handkit.reports.tables import REPORTS, collect_runs
+from handkit.reports.registry import REPORTS
+from handkit.reports.tables import collect_runs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -17,8 +18,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", help="run folders, sweep folders or metrics.json files")
     parser.add_argument("--out", default="reports", help="output folder (default: reports/)")
     parser.add_argument("--stage", default="test", help="metrics stage to report (test or val)")
+    parser.add_argument("--mix-benchmarks", action="store_true",
+                        help="teleop: allow runs with different fixed benchmark settings in one table")
     args = parser.parse_args(argv)
-    paths = REPORTS[args.kind](collect_runs(args.runs), Path(args.out), stage=args.stage)
+    # teleop runs have no stages (one simulated run each); the learned tasks' tables report one stage
+    options = {"mix_benchmarks": args.mix_benchmarks} if args.kind == "teleop" else {"stage": args.stage}
+    paths = REPORTS[args.kind](collect_runs(args.runs), Path(args.out), **options)
     for p in paths:
         print(f"wrote {p}")
     return 0

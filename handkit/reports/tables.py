@@ -1,11 +1,11 @@
 """Comparison tables: collect runs' metrics files, put the papers' rows beside ours, write
-Markdown, LaTeX and CSV through pandas. One builder function per table; ``REPORTS`` names them.
+Markdown, LaTeX and CSV through pandas. One builder function per table; ``handkit.reports.registry.REPORTS`` names them.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +44,7 @@ def write_table(df: pd.DataFrame, out_dir: Path, name: str, title: str, notes: l
     md += [f"- {n}" for n in notes]
     paths = [out_dir / f"{name}.md", out_dir / f"{name}.tex", out_dir / f"{name}.csv"]
     paths[0].write_text("\n".join(md) + "\n")
-    paths[1].write_text(df.to_latex(index=False, float_format="%.3f", na_rep="--", caption=title, label=f"tab:{name}"))
+    paths[1].write_text(df.to_latex(index=False, float_format="%.3f", na_rep="--", caption=title, label=f"tab:{name}", escape=True))
     df.to_csv(paths[2], index=False)
     return paths
 
@@ -110,8 +110,3 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
     paths = write_table(df, out_dir, "pose3d_ablation", "3DHandPoseNet ablation (paper A, Fig. 9)", notes)
     paths.append(plot_pck_curves(curves, out_dir / "pose3d_ablation.png", f"3D PCK ({stage} split)"))
     return paths
-
-
-REPORTS: dict[str, Callable[..., list[Path]]] = {
-    "ablation": pose3d_ablation,
-}

@@ -1,0 +1,14 @@
+"""``handkit-report KIND``: the table builders by name. Each is ``fn(records, out_dir, stage=...) -> paths``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from handkit.reports.tables import pose3d_ablation
+from handkit.reports.teleop import teleop_b8
+
+REPORTS: dict[str, Callable[..., list[Path]]] = {
+    "ablation": pose3d_ablation,
+    "teleop": teleop_b8,
+}

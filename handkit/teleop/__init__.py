@@ -1,0 +1,1 @@
+"""Teleoperation: robot models, IK, the servo / simulation loop, scenarios and scoring inputs."""

@@ -1,0 +1,299 @@
+"""Teleoperation scores over a simulation log (ROBOT.md §5 "Metrics", SPEC §6 evaluation).
+
+The log is the shared teleop contract: a mapping of numpy arrays sampled at every physics step
+(``t (N,)`` s; per arm ``a``: ``a/pos_target``, ``a/pos_ik``, ``a/pos_actual`` (N, 3) m,
+``a/quat_target``, ``a/quat_actual`` (N, 4) wxyz, ``a/hand_target``, ``a/hand_actual`` (N, 12) rad),
+per control frame (``frame_t (F,)``, ``a/frame_pos_target (F, 3)``, ``a/frame_compute_s (F,)``)
+and ``counts/<name>`` clamp counters. Every score ignores the first ``warmup_s`` seconds.
+Distances are reported in mm, angles in degrees, times in ms unless the key says otherwise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+#: Seconds at the start of a run left out of every score (ROBOT.md §5: 1 s warm-up).
+WARMUP_S = 1.0
+#: Candidate latencies, s: 0-500 ms in 2 ms steps (ROBOT.md §5, metric 2).
+LATENCY_GRID_S = np.arange(0, 501, 2) / 1000.0
+#: A finger target change at least this large between two physics steps is a step (rad).
+FINGER_STEP_RAD = 0.1
+ARMS = ("left", "right")
+
+
+def _array(log: Mapping[str, np.ndarray], key: str, shape: tuple[int | None, ...]) -> np.ndarray:
+    """``log[key]`` as float64, checked against ``shape`` (None = any size); raises naming the key."""
+    if key not in log:
+        raise KeyError(f"simulation log: missing key {key!r}")
+    a = np.asarray(log[key], dtype=np.float64)
+    if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"simulation log: {key!r} has shape {a.shape}, expected {want}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"simulation log: {key!r} contains non-finite values")
+    return a
+
+
+def log_arms(log: Mapping[str, np.ndarray]) -> list[str]:
+    """Arms present in the log (``"left"`` / ``"right"``), in :data:`ARMS` order."""
+    arms = [a for a in ARMS if f"{a}/pos_target" in log]
+    if not arms:
+        raise KeyError(f"simulation log: no arm found (expected '<arm>/pos_target' for an arm in {ARMS})")
+    return arms
+
+
+def after_warmup(t: np.ndarray, warmup_s: float, start: float | None = None) -> np.ndarray:
+    """(N,) bool mask of times ``t`` at least ``warmup_s`` after ``start`` (default ``t[0]``; pass the
+    physics start for control-frame times); raises if none are left."""
+    start = t[0] if start is None else start
+    keep = t >= start + warmup_s
+    if not keep.any():
+        raise ValueError(
+            f"simulation log: no sample left after the {warmup_s} s warm-up (times {t[0]:.3f}-{t[-1]:.3f} s)"
+        )
+    return keep
+
+
+def distance_stats_mm(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
+    """Mean, RMS and max of ``||a - b||`` over rows, for (N, 3) positions in m; values in mm."""
+    d = np.linalg.norm(a - b, axis=-1) * 1000.0
+    return {"mean": float(d.mean()), "rms": float(np.sqrt(np.mean(d * d))), "max": float(d.max())}
+
+
+def quat_angle_deg(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Geodesic rotation angle between (..., 4) wxyz quaternions, degrees in [0, 180].
+
+    ``4 atan2(|q1 - s q2|, |q1 + s q2|)`` with s = sign(q1 . q2) on the unit quaternions:
+    sign-invariant and accurate near 0 (unlike ``2 acos |q1 . q2|``).
+    """
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    q2 = q2 / np.linalg.norm(q2, axis=-1, keepdims=True)
+    s = np.where(np.sum(q1 * q2, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    half = np.arctan2(np.linalg.norm(q1 - s * q2, axis=-1), np.linalg.norm(q1 + s * q2, axis=-1))
+    return np.degrees(4.0 * half)
+
+
+def tracking_error(
+    log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S, ideal_pos: np.ndarray | None = None
+) -> dict[str, float]:
+    """EE tracking error of one arm after warm-up, mm (ROBOT.md §5, metric 1), split into parts.
+
+    ``track``: target vs actual TCP; ``ik``: target vs FK of the IK solution (IK residual);
+    ``servo``: IK FK vs actual. With ``ideal_pos`` (F, 3) m, the ideal human-scaled path at the
+    control frames, ``mapping``: ideal vs ``frame_pos_target``. Keys ``<part>_<mean|rms|max>_mm``.
+    """
+    t = _array(log, "t", (None,))
+    n = t.size
+    keep = after_warmup(t, warmup_s)
+    target = _array(log, f"{arm}/pos_target", (n, 3))[keep]
+    ik = _array(log, f"{arm}/pos_ik", (n, 3))[keep]
+    actual = _array(log, f"{arm}/pos_actual", (n, 3))[keep]
+    parts = {"track": (target, actual), "ik": (target, ik), "servo": (ik, actual)}
+    if ideal_pos is not None:
+        frame_t = _array(log, "frame_t", (None,))
+        frame_target = _array(log, f"{arm}/frame_pos_target", (frame_t.size, 3))
+        ideal_pos = np.asarray(ideal_pos, dtype=np.float64)
+        if ideal_pos.shape != frame_target.shape:
+            raise ValueError(
+                f"ideal_pos[{arm!r}]: shape {ideal_pos.shape}, expected {frame_target.shape} (one row per frame_t)"
+            )
+        frame_keep = after_warmup(frame_t, warmup_s, start=t[0])
+        parts["mapping"] = (ideal_pos[frame_keep], frame_target[frame_keep])
+    return {f"{part}_{k}_mm": v for part, (a, b) in parts.items() for k, v in distance_stats_mm(a, b).items()}
+
+
+def orientation_error(
+    log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S
+) -> dict[str, float]:
+    """Geodesic angle between target and actual TCP quaternions after warm-up: mean / RMS / max, degrees."""
+    t = _array(log, "t", (None,))
+    keep = after_warmup(t, warmup_s)
+    ang = quat_angle_deg(
+        _array(log, f"{arm}/quat_target", (t.size, 4))[keep],
+        _array(log, f"{arm}/quat_actual", (t.size, 4))[keep],
+    )
+    return {
+        "ori_mean_deg": float(ang.mean()),
+        "ori_rms_deg": float(np.sqrt(np.mean(ang**2))),
+        "ori_max_deg": float(ang.max()),
+    }
+
+
+def best_fit_latency(
+    t: np.ndarray,
+    p_cmd: np.ndarray,
+    p_ach: np.ndarray,
+    warmup_s: float = WARMUP_S,
+    grid_s: np.ndarray = LATENCY_GRID_S,
+) -> tuple[float, float]:
+    """Latency L (s) minimising ``mean_t ||p_cmd(t) - p_ach(t + L)||`` over ``grid_s`` (ROBOT.md §5, metric 2).
+
+    t (N,) s increasing; p_cmd, p_ach (N, 3) m. ``p_ach(t + L)`` is linearly interpolated. Every
+    candidate is averaged over the same samples, t in [t0 + warm-up, t_end - max(grid)], so the
+    costs are comparable. Returns (L in s, the mean distance at L in m: the residual after the shift).
+    """
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("best_fit_latency: t must be strictly increasing")
+    window = (t >= t[0] + warmup_s) & (t <= t[-1] - grid_s[-1])
+    if not window.any():
+        raise ValueError(
+            f"best_fit_latency: run of {t[-1] - t[0]:.3f} s leaves no samples after the {warmup_s} s warm-up "
+            f"and before the last {grid_s[-1]:.3f} s of shift"
+        )
+    query = t[window][None, :] + grid_s[:, None]  # (G, M)
+    sq = np.zeros(query.shape)
+    for k in range(3):
+        sq += (np.interp(query, t, p_ach[:, k]) - p_cmd[window, k][None, :]) ** 2
+    cost = np.sqrt(sq).mean(axis=1)  # (G,)
+    best = int(np.argmin(cost))
+    return float(grid_s[best]), float(cost[best])
+
+
+def latency(log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S) -> dict[str, float]:
+    """Best-fit target -> actual time shift of one arm (ms) and the residual after it (mm)."""
+    t = _array(log, "t", (None,))
+    lag, residual = best_fit_latency(
+        t,
+        _array(log, f"{arm}/pos_target", (t.size, 3)),
+        _array(log, f"{arm}/pos_actual", (t.size, 3)),
+        warmup_s,
+    )
+    return {"latency_ms": lag * 1000.0, "latency_residual_mm": residual * 1000.0}
+
+
+def compute_time_stats_ms(seconds: np.ndarray) -> dict[str, float]:
+    """Mean, median, 95th percentile and max of per-frame wall times (s), in ms."""
+    ms = np.asarray(seconds, dtype=np.float64) * 1000.0
+    return {
+        "mean": float(ms.mean()),
+        "p50": float(np.median(ms)),
+        "p95": float(np.percentile(ms, 95)),
+        "max": float(ms.max()),
+    }
+
+
+def step_t90(
+    t: np.ndarray, q_cmd: np.ndarray, q_ach: np.ndarray, min_step: float = FINGER_STEP_RAD
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rise times to 90% of every step change in a commanded joint signal (ROBOT.md §5, metric 3).
+
+    t (N,) s; q_cmd, q_ach (N,) rad. A step starts at sample i where ``|q_cmd[i] - q_cmd[i-1]| >=
+    min_step``; it goes from ``q_ach[i-1]`` to ``q_cmd[i]`` and t90 is the time from ``t[i-1]`` until
+    ``q_ach`` first covers 90% of it, linearly interpolated between samples, looked for before the
+    next step. Returns (S,) step times ``t[i-1]`` and (S,) t90 in s, NaN for a step that never
+    reaches 90% (0 when the joint already sat at the new target).
+    """
+    starts = np.flatnonzero(np.abs(np.diff(q_cmd)) >= min_step) + 1
+    ends = np.append(starts[1:], t.size)
+    t90 = np.full(starts.size, np.nan)
+    for s, (i, j) in enumerate(zip(starts, ends)):
+        q0, q1 = q_ach[i - 1], q_cmd[i]
+        if abs(q1 - q0) < 1e-12:
+            t90[s] = 0.0
+            continue
+        progress = (q_ach[i - 1 : j] - q0) / (q1 - q0)  # 0 at t[i-1], 1 at the new target
+        hit = np.flatnonzero(progress >= 0.9)
+        if hit.size:
+            k = i - 1 + hit[0]  # first sample at >= 90%; hit[0] >= 1 since progress[0] == 0
+            p0, p1 = progress[hit[0] - 1], progress[hit[0]]
+            t90[s] = t[k - 1] + (0.9 - p0) / (p1 - p0) * (t[k] - t[k - 1]) - t[i - 1]
+    return t[starts - 1], t90
+
+
+def finger_error(
+    log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S, min_step: float = FINGER_STEP_RAD
+) -> dict[str, float]:
+    """Finger joint tracking of one arm's hand: mean |q_cmd - q_ach| per joint after warm-up (rad)
+    and t90 of the target steps after warm-up over all 12 joints (ms, over the steps that reach 90%).
+
+    Keys ``finger_err_rad`` (mean over joints), ``finger_err_rad_jNN``, ``finger_steps``,
+    ``finger_steps_settled`` and, when a step settled, ``finger_t90_{mean,max}_ms``.
+    """
+    t = _array(log, "t", (None,))
+    keep = after_warmup(t, warmup_s)
+    q_cmd = _array(log, f"{arm}/hand_target", (t.size, None))
+    q_ach = _array(log, f"{arm}/hand_actual", q_cmd.shape)
+    per_joint = np.abs(q_cmd[keep] - q_ach[keep]).mean(axis=0)
+    out = {"finger_err_rad": float(per_joint.mean())}
+    out |= {f"finger_err_rad_j{j:02d}": float(e) for j, e in enumerate(per_joint)}
+    steps = [step_t90(t, q_cmd[:, j], q_ach[:, j], min_step) for j in range(q_cmd.shape[1])]
+    step_t = np.concatenate([s for s, _ in steps])
+    t90 = np.concatenate([r for _, r in steps])[step_t >= t[0] + warmup_s]
+    settled = t90[np.isfinite(t90)]
+    out |= {"finger_steps": int(t90.size), "finger_steps_settled": int(settled.size)}
+    if settled.size:
+        out |= {
+            "finger_t90_mean_ms": float(settled.mean() * 1000.0),
+            "finger_t90_max_ms": float(settled.max() * 1000.0),
+        }
+    return out
+
+
+def clamp_counts(log: Mapping[str, np.ndarray]) -> dict[str, int]:
+    """``counts/<name>`` scalars of the log as ints, plus ``counts/total``."""
+    counts = {}
+    for key in sorted(k for k in log if k.startswith("counts/")):
+        v = np.asarray(log[key])
+        if v.ndim != 0 or not np.issubdtype(v.dtype, np.integer):
+            raise ValueError(
+                f"simulation log: {key!r} must be a scalar int, got dtype {v.dtype} shape {v.shape}"
+            )
+        counts[key] = int(v)
+    counts["counts/total"] = sum(counts.values())
+    return counts
+
+
+def score_run(
+    log: Mapping[str, np.ndarray],
+    warmup_s: float = WARMUP_S,
+    ideal_pos: Mapping[str, np.ndarray] | None = None,
+    task_result: Mapping[str, bool | int | float | str | None] | None = None,
+) -> dict[str, float | int | bool | str | None]:
+    """All teleop scores of one run as one flat JSON-able dict.
+
+    Per arm ``a``: ``a/<key>`` of :func:`tracking_error`, :func:`orientation_error`,
+    :func:`latency`, :func:`finger_error` and ``a/processing_<mean|p50|p95|max>_ms`` of
+    ``a/frame_compute_s`` over the frames after warm-up. Over the arms: ``track_<mean|rms|max>_mm``
+    pooled over all arms' samples, ``latency_ms`` (mean of the arms), ``processing_*_ms`` of the
+    per-frame max over the arms (the simulator times all arms of a frame together and logs that
+    time under every arm, so the max is the frame's time). ``counts/*`` from :func:`clamp_counts`; ``task_result`` (e.g.
+    ``{"success": True, "time_to_success_s": 41.2}``, None for a failed task's time) merged as
+    ``task/<key>``. ``ideal_pos[a]`` (F, 3) m: see :func:`tracking_error`.
+    """
+    arms = log_arms(log)
+    ideal_pos = dict(ideal_pos or {})
+    unknown = set(ideal_pos) - set(arms)
+    if unknown:
+        raise KeyError(f"ideal_pos: arms {sorted(unknown)} are not in the log (arms: {arms})")
+    t = _array(log, "t", (None,))
+    keep = after_warmup(t, warmup_s)
+    frame_t = _array(log, "frame_t", (None,))
+    frame_keep = after_warmup(frame_t, warmup_s, start=t[0])
+    out: dict[str, float | int | bool | str | None] = {
+        "warmup_s": float(warmup_s),
+        "duration_s": float(t[-1] - t[0]),
+    }
+    targets, actuals, compute = [], [], []
+    for a in arms:
+        scores = tracking_error(log, a, warmup_s, ideal_pos.get(a))
+        scores |= (
+            orientation_error(log, a, warmup_s) | latency(log, a, warmup_s) | finger_error(log, a, warmup_s)
+        )
+        seconds = _array(log, f"{a}/frame_compute_s", (frame_t.size,))[frame_keep]
+        scores |= {f"processing_{k}_ms": v for k, v in compute_time_stats_ms(seconds).items()}
+        out |= {f"{a}/{k}": v for k, v in scores.items()}
+        compute.append(seconds)
+        targets.append(_array(log, f"{a}/pos_target", (t.size, 3))[keep])
+        actuals.append(_array(log, f"{a}/pos_actual", (t.size, 3))[keep])
+    pooled = distance_stats_mm(np.concatenate(targets), np.concatenate(actuals))
+    out |= {f"track_{k}_mm": v for k, v in pooled.items()}
+    out["latency_ms"] = float(np.mean([out[f"{a}/latency_ms"] for a in arms]))
+    out |= {f"processing_{k}_ms": v for k, v in compute_time_stats_ms(np.max(compute, axis=0)).items()}
+    out |= clamp_counts(log)
+    for k, v in (task_result or {}).items():
+        if not (v is None or isinstance(v, (bool, int, float, str, np.generic))):
+            raise TypeError(f"task_result[{k!r}]: expected a scalar or None, got {type(v).__name__}")
+        out[f"task/{k}"] = v.item() if isinstance(v, np.generic) else v
+    return out
