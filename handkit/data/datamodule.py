@@ -165,7 +165,7 @@ STAGE_SPLITS = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",)
 
 
 @dataclasses.dataclass
-class _Splits:
+class Splits:
     train: str = "train"
     val: str = "val"
     test: str = "test"
@@ -208,7 +208,7 @@ class Pose3DDataModule(L.LightningDataModule):
             min_joints3d=min_joints3d,
         )
         self.augment = AugmentConfig(**augment) if augment is not None else None  # None: no augmentation
-        self.splits = _Splits(**(splits or {}))
+        self.splits = Splits(**(splits or {}))
         self.synth = synth
         self.datasets: dict[str, Pose3DDataset] = {}
         self._table: HandDataset | None = None

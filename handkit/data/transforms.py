@@ -1,4 +1,5 @@
-"""Image transforms: hand crops, albumentations pipelines and the side-aware horizontal flip.
+"""Image transforms: hand crops, albumentations pipelines, the side-aware horizontal flip, and the
+2x3 affines (letterbox, zoom/shift, mirror) that detection composes into one exact warp.
 
 Albumentations moves pixels, boxes and keypoints together; a horizontal flip also mirrors the
 hand's anatomy, so :func:`apply_pipeline` reports it and callers swap left/right side labels and
@@ -30,6 +31,23 @@ class AugmentConfig:
     blur: float = 0.1
 
 
+def _photometric_ops(cfg: AugmentConfig) -> list[A.BasicTransform]:
+    ops: list[A.BasicTransform] = []
+    if cfg.color_jitter > 0:
+        ops.append(A.ColorJitter(0.3, 0.3, 0.3, 0.05, p=cfg.color_jitter))
+    if cfg.noise > 0:
+        ops.append(A.GaussNoise(std_range=(0.02, 0.06), p=cfg.noise))
+    if cfg.blur > 0:
+        ops.append(A.GaussianBlur(blur_limit=(3, 5), p=cfg.blur))
+    return ops
+
+
+def build_photometric_pipeline(cfg: AugmentConfig) -> A.Compose:
+    """Albumentations pipeline of ``cfg``'s pixel-only transforms (colour jitter, noise, blur) for
+    uint8 HxWx3 images; geometry (flip, zoom, shift) is left to the caller's affine."""
+    return A.Compose(_photometric_ops(cfg))
+
+
 def build_pipeline(cfg: AugmentConfig | None, boxes: bool = False) -> A.Compose:
     """Albumentations pipeline for uint8 HxWx3 images with keypoints (xy px), optionally boxes.
 
@@ -48,12 +66,7 @@ def build_pipeline(cfg: AugmentConfig | None, boxes: bool = False) -> A.Compose:
                     p=1.0,
                 )
             )
-        if cfg.color_jitter > 0:
-            ops.append(A.ColorJitter(0.3, 0.3, 0.3, 0.05, p=cfg.color_jitter))
-        if cfg.noise > 0:
-            ops.append(A.GaussNoise(std_range=(0.02, 0.06), p=cfg.noise))
-        if cfg.blur > 0:
-            ops.append(A.GaussianBlur(blur_limit=(3, 5), p=cfg.blur))
+        ops += _photometric_ops(cfg)
     return A.Compose(
         ops,
         keypoint_params=A.KeypointParams(format="xy", remove_invisible=False),
@@ -91,6 +104,45 @@ def square_crop_affine(box_xyxy: np.ndarray, out_size: int, enlarge: float) -> n
 def warp_points(affine: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Apply a 2x3 affine to (N, 2) points."""
     return pts @ affine[:, :2].T + affine[:, 2]
+
+
+def letterbox_affine(width: int, height: int, size: int) -> np.ndarray:
+    """2x3 affine fitting a width x height image into size² (longer side = size, centred, aspect kept).
+
+    Pixel-centre convention (as cv2.warpAffine): the image's edges -0.5 and width - 0.5 map to the
+    edges of the fitted area.
+    """
+    s = size / max(width, height)
+    tx = (size - s * width) / 2 + 0.5 * s - 0.5
+    ty = (size - s * height) / 2 + 0.5 * s - 0.5
+    return np.array([[s, 0.0, tx], [0.0, s, ty]], np.float64)
+
+
+def zoom_shift_affine(size: int, scale: float, shift_x: float, shift_y: float) -> np.ndarray:
+    """2x3 affine of a size² image: zoom by ``scale`` about its centre, then shift by (px, px)."""
+    c = (size - 1) / 2
+    return np.array([[scale, 0.0, c - scale * c + shift_x], [0.0, scale, c - scale * c + shift_y]], np.float64)
+
+
+def hflip_affine(size: int) -> np.ndarray:
+    """2x3 affine of the horizontal mirror of a size² image: x -> size - 1 - x."""
+    return np.array([[-1.0, 0.0, size - 1.0], [0.0, 1.0, 0.0]], np.float64)
+
+
+def compose_affines(*affines: np.ndarray) -> np.ndarray:
+    """2x3 affine applying ``affines`` in the given order (first one first)."""
+    out = np.eye(3)
+    for a in affines:
+        out = np.vstack([a, [0.0, 0.0, 1.0]]) @ out
+    return out[:2]
+
+
+def warp_boxes(affine: np.ndarray, boxes_xyxy: np.ndarray) -> np.ndarray:
+    """(N, 4) xyxy boxes -> the xyxy extent of their 4 warped corners, (N, 4)."""
+    b = np.asarray(boxes_xyxy, np.float64).reshape(-1, 4)
+    corners = b[:, [[0, 1], [2, 1], [0, 3], [2, 3]]]  # (N, 4, 2)
+    warped = warp_points(affine, corners.reshape(-1, 2)).reshape(-1, 4, 2)
+    return np.concatenate([warped.min(axis=1), warped.max(axis=1)], axis=1)
 
 
 def crop_hand(image: np.ndarray, kp2d: np.ndarray, box_xyxy: np.ndarray, out_size: int, enlarge: float):
