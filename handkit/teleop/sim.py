@@ -1,0 +1,138 @@
+"""Servo / simulation loop: per-frame ArmCommands at 30 Hz -> IK -> arm + finger ctrl -> physics at dt 2 ms.
+
+The log follows the shared teleop contract (one row per physics step, per-frame arrays, clamp counts);
+positions in metres in the robot base frame, quaternions wxyz, joint angles in radians.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from handkit.teleop.ik import DLSIK
+from handkit.teleop.robot.model import RobotModel
+from handkit.teleop.types import ArmCommand
+
+FRAME_RATE = 30.0
+COUNT_NAMES = ("joint_velocity_clamped", "joint_limit_clamped", "ik_step_capped", "missing_command", "hold_command")
+
+
+def initial_commands(robot: RobotModel, ik: DLSIK) -> dict[str, ArmCommand]:
+    """The TCP pose of each arm at the init pose with the hand open: the targets before any command."""
+    commands = {}
+    for arm in robot.arms:
+        pos, quat = ik.fk(arm, robot.init_arm_q[arm])
+        commands[arm] = ArmCommand(pos=pos, quat=quat, hand=np.zeros(6))
+    return commands
+
+
+def _site_quat(data: mujoco.MjData, site: int) -> np.ndarray:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, data.site_xmat[site])
+    return quat
+
+
+def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]], ik: DLSIK | None = None,
+             frame_rate: float = FRAME_RATE) -> dict[str, np.ndarray]:
+    """Run the servo loop over ``frames`` (one ``{arm: ArmCommand}`` per control frame) and return the log.
+
+    A missing arm (or None) holds that arm's previous target. Drawing the next frame from ``frames``
+    (e.g. a lazy mapping generator) is timed together with the IK of all arms as ``<arm>/frame_compute_s``.
+    Per frame the IK takes ``ik.iterations`` DLS steps (default 1) from the previous IK solution, with
+    the joint velocity clamped to the robot's limits over one frame period.
+    """
+    model = robot.model
+    ik = ik or DLSIK(robot)
+    data = robot.make_data()
+    dt = model.opt.timestep
+    frame_dt = 1.0 / frame_rate
+    command = initial_commands(robot, ik)
+    q_ik = {a: data.qpos[robot.arm_qpos[a]].copy() for a in robot.arms}
+    ik_pose = {a: (command[a].pos, command[a].quat) for a in robot.arms}
+    hand_target = {a: robot.set_hand(data, a, command[a].hand) for a in robot.arms}
+    counts = dict.fromkeys(COUNT_NAMES, 0)
+    rows: dict[str, list] = {"t": []}
+    per_frame: dict[str, list] = {"frame_t": []}
+    for a in robot.arms:
+        for key in ("pos_target", "pos_ik", "pos_actual", "quat_target", "quat_ik", "quat_actual",
+                    "hand_target", "hand_actual", "arm_q_target", "arm_q_actual"):
+            rows[f"{a}/{key}"] = []
+        per_frame[f"{a}/frame_pos_target"] = []
+        per_frame[f"{a}/frame_compute_s"] = []
+    for o in robot.objects:
+        rows[f"objects/{o}/pos"] = []
+        rows[f"objects/{o}/quat"] = []
+    iterator = iter(frames)
+    k = 0
+    while True:
+        start = time.perf_counter()
+        try:
+            frame = next(iterator)
+        except StopIteration:
+            break
+        unknown = set(frame) - set(robot.arms)
+        if unknown:
+            raise ValueError(f"simulate: frame {k} names unknown arms {sorted(unknown)}; robot arms are {robot.arms}")
+        for a in robot.arms:
+            new = frame.get(a)
+            if new is None:
+                counts["missing_command"] += 1
+            else:
+                command[a] = new
+                counts["hold_command"] += int(new.hold)
+            sol = ik.solve(a, q_ik[a], command[a].pos, command[a].quat,
+                           max_delta=robot.max_joint_velocity[a] * frame_dt)
+            counts["joint_velocity_clamped"] += int(sol.velocity_clamped)
+            counts["joint_limit_clamped"] += int(sol.limit_clamped)
+            counts["ik_step_capped"] += int(sol.step_capped)
+            q_ik[a], ik_pose[a] = sol.q, (sol.pos, sol.quat)
+        compute = time.perf_counter() - start
+        for a in robot.arms:
+            data.ctrl[robot.arm_actuators[a]] = q_ik[a]
+            hand_target[a] = robot.set_hand(data, a, command[a].hand)
+            per_frame[f"{a}/frame_pos_target"].append(command[a].pos)
+            per_frame[f"{a}/frame_compute_s"].append(compute)
+        per_frame["frame_t"].append(data.time)
+        n_steps = round((k + 1) * frame_dt / dt) - round(k * frame_dt / dt)
+        for _ in range(n_steps):
+            mujoco.mj_step(model, data)
+            rows["t"].append(data.time)
+            for a in robot.arms:
+                site = robot.tcp_site[a]
+                rows[f"{a}/pos_target"].append(command[a].pos)
+                rows[f"{a}/quat_target"].append(command[a].quat)
+                rows[f"{a}/pos_ik"].append(ik_pose[a][0])
+                rows[f"{a}/quat_ik"].append(ik_pose[a][1])
+                rows[f"{a}/pos_actual"].append(data.site_xpos[site].copy())
+                rows[f"{a}/quat_actual"].append(_site_quat(data, site))
+                rows[f"{a}/hand_target"].append(hand_target[a])
+                rows[f"{a}/hand_actual"].append(data.qpos[robot.hand_qpos[a]].copy())
+                rows[f"{a}/arm_q_target"].append(q_ik[a])
+                rows[f"{a}/arm_q_actual"].append(data.qpos[robot.arm_qpos[a]].copy())
+            for o, body in robot.objects.items():
+                rows[f"objects/{o}/pos"].append(data.xpos[body].copy())
+                rows[f"objects/{o}/quat"].append(data.xquat[body].copy())
+        k += 1
+    if k == 0:
+        raise ValueError("simulate: frames is empty")
+    log = {key: np.asarray(value, dtype=np.float64) for key, value in {**rows, **per_frame}.items()}
+    log.update({f"counts/{name}": np.int64(value) for name, value in counts.items()})
+    return log
+
+
+def save_log(log: Mapping[str, np.ndarray], path: str | Path) -> Path:
+    """Write a simulation log with ``np.savez_compressed`` (keys kept, '/' included)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **log)
+    return path
+
+
+def load_log(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a log written by :func:`save_log`."""
+    with np.load(path) as f:
+        return {key: f[key] for key in f.files}
