@@ -1,0 +1,1 @@
+"""Capture pipeline data: the per-hand record stream (:mod:`handkit.pipeline.records`)."""

@@ -1,0 +1,280 @@
+"""The per-hand capture record and its JSON Lines stream file (schema version 1.0).
+
+One record is one hand seen in one camera frame. Units and frames follow handkit: mm in the
+colour camera frame (x right, y down, z forward), joints in the canonical 21-joint order of
+:mod:`handkit.skeleton`, quaternions (w, x, y, z).
+
+File layout (UTF-8, one JSON object per line)::
+
+    {"schema": "handkit.hand_records", "version": "1.0", ...free metadata}
+    {"frame": 0, "t": 0.0, "side": "right", "score": 0.98, "joints": [[x, y, z] x 21],
+     "wrist": [x, y, z], "quat": [w, x, y, z], "gesture": "5"}
+    ...
+
+``frame`` groups the records of one camera frame (a frame index with no line is a frame with no
+hand); ``t`` is the frame time in s; ``joints`` are root-relative (wrist = joint 0 at the
+origin); ``wrist`` is the absolute wrist position; ``quat`` the palm orientation of
+:func:`handkit.geometry.palm_frame`; ``gesture`` is optional (null). A number may be null,
+read as NaN: a failed estimate, which the teleop mapping treats as a missing hand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from handkit.data.schema import HandDataset
+from handkit.geometry import palm_frame, rotmat_to_quat
+from handkit.skeleton import NUM_HAND_JOINTS, WRIST
+
+RECORD_SCHEMA = "handkit.hand_records"
+RECORD_SCHEMA_VERSION = "1.0"
+RECORD_SIDES = ("left", "right")
+#: Record fields in file order: (name, array shape or None for a scalar).
+RECORD_FIELDS: tuple[tuple[str, tuple[int, ...] | None], ...] = (
+    ("frame", None),
+    ("t", None),
+    ("side", None),
+    ("score", None),
+    ("joints", (NUM_HAND_JOINTS, 3)),
+    ("wrist", (3,)),
+    ("quat", (4,)),
+    ("gesture", None),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class HandRecord:
+    """One hand in one frame: frame index, time t (s), side, detector score in [0, 1], root-relative
+    joints (21, 3) mm, absolute wrist (3,) mm (camera frame), palm quaternion (4,) wxyz, gesture."""
+
+    frame: int
+    t: float
+    side: str
+    score: float
+    joints: np.ndarray
+    wrist: np.ndarray
+    quat: np.ndarray
+    gesture: str | None = None
+
+    def __post_init__(self):
+        if self.side not in RECORD_SIDES:
+            raise ValueError(f"HandRecord.side: must be one of {RECORD_SIDES}, got {self.side!r}")
+        for name, shape in RECORD_FIELDS:
+            if shape is None:
+                continue
+            value = np.array(getattr(self, name), dtype=np.float64)
+            if value.shape != shape:
+                raise ValueError(f"HandRecord.{name}: expected shape {shape}, got {value.shape}")
+            value.flags.writeable = False
+            object.__setattr__(self, name, value)
+
+    @property
+    def joints_abs(self) -> np.ndarray:
+        """(21, 3) absolute joints in mm, camera frame."""
+        return self.joints + self.wrist
+
+    @property
+    def is_finite(self) -> bool:
+        """True when joints, wrist, quat and score hold no NaN / inf."""
+        return bool(
+            np.isfinite(self.joints).all() and np.isfinite(self.wrist).all() and np.isfinite(self.quat).all()
+        ) and math.isfinite(self.score)
+
+
+def record_from_joints(
+    frame: int, t: float, side: str, joints_abs: np.ndarray, score: float = 1.0, gesture: str | None = None
+) -> HandRecord:
+    """Build a record from absolute camera-frame joints (21, 3) mm: root-relative joints, the
+    wrist and the palm quaternion of :func:`handkit.geometry.palm_frame`."""
+    j = np.asarray(joints_abs, dtype=np.float64)
+    wrist = j[WRIST]
+    return HandRecord(
+        frame, float(t), side, float(score), j - wrist, wrist, rotmat_to_quat(palm_frame(j, side)), gesture
+    )
+
+
+def _json_array(a: np.ndarray) -> list:
+    return np.where(np.isfinite(a), a, None).tolist()
+
+
+def record_to_dict(rec: HandRecord) -> dict[str, Any]:
+    """Record -> the JSON object of one line (NaN / inf written as null)."""
+    return {
+        "frame": int(rec.frame),
+        "t": float(rec.t),
+        "side": rec.side,
+        "score": float(rec.score) if math.isfinite(rec.score) else None,
+        "joints": _json_array(rec.joints),
+        "wrist": _json_array(rec.wrist),
+        "quat": _json_array(rec.quat),
+        "gesture": rec.gesture,
+    }
+
+
+def _number_array(value: Any, shape: tuple[int, ...], where: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=object)
+    except ValueError as e:
+        raise ValueError(f"{where}: not a regular array ({e})") from e
+    if arr.shape != shape:
+        raise ValueError(f"{where}: expected shape {shape}, got {arr.shape}")
+    flat = arr.reshape(-1)
+    bad = [v for v in flat if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)))]
+    if bad:
+        raise ValueError(f"{where}: values must be numbers or null, got {bad[0]!r}")
+    return np.array([np.nan if v is None else float(v) for v in flat]).reshape(shape)
+
+
+def record_from_dict(obj: Any, where: str = "record") -> HandRecord:
+    """Validate one JSON object -> record; errors name ``where`` (e.g. ``"file.jsonl:3"``) and the field."""
+    if not isinstance(obj, dict):
+        raise ValueError(f"{where}: expected a JSON object, got {type(obj).__name__}")  # noqa: TRY004 (a file error)
+    names = [n for n, _ in RECORD_FIELDS]
+    missing = [n for n in names if n not in obj and n != "gesture"]
+    if missing:
+        raise ValueError(f"{where}: missing field {missing[0]!r}")
+    unknown = sorted(set(obj) - set(names))
+    if unknown:
+        raise ValueError(f"{where}: unknown field {unknown[0]!r}")
+    frame = obj["frame"]
+    if isinstance(frame, bool) or not isinstance(frame, int) or frame < 0:
+        raise ValueError(f"{where}: field 'frame' must be a non-negative integer, got {frame!r}")
+    t = obj["t"]
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+        raise ValueError(f"{where}: field 't' must be a finite number (s), got {t!r}")
+    if obj["side"] not in RECORD_SIDES:
+        raise ValueError(f"{where}: field 'side' must be one of {RECORD_SIDES}, got {obj['side']!r}")
+    score = obj["score"]
+    if score is not None and (isinstance(score, bool) or not isinstance(score, (int, float))):
+        raise ValueError(f"{where}: field 'score' must be a number or null, got {score!r}")
+    gesture = obj.get("gesture")
+    if gesture is not None and not isinstance(gesture, str):
+        raise ValueError(f"{where}: field 'gesture' must be a string or null, got {gesture!r}")
+    arrays = {n: _number_array(obj[n], s, f"{where}: field {n!r}") for n, s in RECORD_FIELDS if s is not None}
+    return HandRecord(
+        frame=frame,
+        t=float(t),
+        side=obj["side"],
+        score=float("nan") if score is None else float(score),
+        gesture=gesture,
+        **arrays,
+    )
+
+
+def write_records(path: str | os.PathLike, frames: Sequence[Sequence[HandRecord]], **meta: Any) -> Path:
+    """Write a stream (frames of records) as JSON Lines with a header line; atomic (temp file +
+    rename). ``meta`` (JSON-serialisable) goes into the header. Returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = {"schema": RECORD_SCHEMA, "version": RECORD_SCHEMA_VERSION, **meta}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(json.dumps(header) + "\n")
+            for recs in frames:
+                for rec in recs:
+                    f.write(json.dumps(record_to_dict(rec), allow_nan=False) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_records(path: str | os.PathLike) -> tuple[dict[str, Any], list[list[HandRecord]]]:
+    """Read and validate a stream file -> (header, frames); frames[i] holds the records whose
+    ``frame`` is i (empty where none). Errors name the file, line number and field."""
+    path = Path(path)
+    header: dict[str, Any] | None = None
+    records: list[HandRecord] = []
+    with open(path, encoding="utf-8") as f:
+        for lineno, line in enumerate(f, start=1):
+            where = f"{path}:{lineno}"
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as e:
+                raise ValueError(f"{where}: invalid JSON ({e.msg})") from e
+            if header is None:
+                if not isinstance(obj, dict) or obj.get("schema") != RECORD_SCHEMA:
+                    raise ValueError(f"{where}: first line must be a header with schema {RECORD_SCHEMA!r}")
+                if obj.get("version") != RECORD_SCHEMA_VERSION:
+                    raise ValueError(
+                        f"{where}: field 'version' is {obj.get('version')!r}, this reader supports {RECORD_SCHEMA_VERSION!r}"
+                    )
+                header = obj
+                continue
+            records.append(record_from_dict(obj, where))
+    if header is None:
+        raise ValueError(f"{path}: empty file, no header line")
+    num_frames = 1 + max((r.frame for r in records), default=-1)
+    frames: list[list[HandRecord]] = [[] for _ in range(num_frames)]
+    for rec in records:
+        frames[rec.frame].append(rec)
+    return header, frames
+
+
+def _label(value: Any) -> str | None:
+    """A string table cell, or None for null / NaN / empty."""
+    return value if isinstance(value, str) and value else None
+
+
+def records_from_dataset(
+    ds: HandDataset,
+    fps: float = 30.0,
+    split: str | None = None,
+    sequence: str | None = None,
+    unknown_side: str = "right",
+) -> list[list[HandRecord]]:
+    """Hand sequences from a unified-format dataset: each sample (ordered by frame index, then
+    sample id) is a frame at ``t = position / fps``; each hand instance with all 21 kp3d joints
+    in the colour camera frame becomes a record (score 1, instance gesture or else the sample's).
+    ``split`` / ``sequence`` select samples; hands of unknown side are given ``unknown_side``."""
+    if unknown_side not in RECORD_SIDES:
+        raise ValueError(
+            f"records_from_dataset: unknown_side must be one of {RECORD_SIDES}, got {unknown_side!r}"
+        )
+    samples = ds.samples.to_pandas()
+    if split is not None:
+        samples = samples[samples["split"] == split]
+    if sequence is not None:
+        samples = samples[samples["sequence"] == sequence]
+    samples = samples.assign(_fi=samples["frame_index"].fillna(-1)).sort_values(
+        ["_fi", "sample_id"], kind="stable"
+    )
+    inst = ds.instances.to_pandas()[["sample_id", "hand_side", "kp3d_frame", "gesture"]].reset_index(
+        drop=True
+    )
+    kp3d = ds.array("instances", "kp3d")
+    by_sample: dict[str, list[int]] = {}
+    for row, sid in enumerate(inst["sample_id"]):
+        by_sample.setdefault(sid, []).append(row)
+    frames: list[list[HandRecord]] = []
+    for i, (sid, gesture) in enumerate(zip(samples["sample_id"], samples["gesture"])):
+        recs = []
+        for row in by_sample.get(sid, []):
+            joints = kp3d[row]
+            if inst.at[row, "kp3d_frame"] != "color_camera" or not np.isfinite(joints).all():
+                continue
+            side = inst.at[row, "hand_side"]
+            recs.append(
+                record_from_joints(
+                    frame=i,
+                    t=i / fps,
+                    side=side if side in RECORD_SIDES else unknown_side,
+                    joints_abs=joints,
+                    gesture=_label(inst.at[row, "gesture"]) or _label(gesture),
+                )
+            )
+        frames.append(recs)
+    return frames

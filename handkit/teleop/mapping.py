@@ -1,0 +1,484 @@
+"""Human hand records -> robot arm commands: the teleoperation mapping of SPEC §6.
+
+Per control frame :class:`TeleopMapper` takes the frame's :class:`~handkit.pipeline.records.HandRecord`
+list and emits one :class:`~handkit.teleop.types.ArmCommand` per arm:
+
+- f1 side: the pilot's left hand drives the left arm (``mirror`` swaps the sides);
+- f2 position, incremental: ``P_R,i = P_R,i-1 + k_p ⊙ C (P_H,i - P_H,i-1) / 1000`` with the
+  wrist P_H in camera mm, C the fixed camera -> robot axis rotation, per-axis gains k_p applied in
+  robot axes, P_R in robot metres;
+- f3 orientation, incremental: ``O_R,i = (ΔO_H)^k_o ⊗ O_R,i-1``, ``ΔO_H = O_H,i ⊗ O_H,i-1^-1``
+  expressed in robot axes, O_H the palm frame of the 3D joints;
+- f4 fingers: ``G_R = clip(k_g ⊙ (θ - θ_open), 0, upper)``, θ the bend angles of
+  :func:`handkit.geometry.finger_bend_angles`, θ_open those of the pilot's relaxed open hand;
+  or, in ``mode="semantic"``, the stored posture of the record's gesture (paper B Table II);
+- shared control (paper B eq. 14): when an object orientation is given for an arm, the wrist
+  angle follows it, ``A_R = μ A_O`` on the axis-angle, applied to the arm's initial orientation.
+
+Safety: a missing, NaN or low-score hand holds the arm's last command (``hold=True``); a
+per-frame position step longer than ``max_step_m`` and a rotation step larger than
+``max_rot_step_rad`` are shortened to the limit; position targets are clipped to the arm's
+workspace box. Each event increments a counter in :attr:`TeleopMapper.counts`. Increments are
+taken from the last *valid* hand pose, so after a dropout the arm catches up (step-limited).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from handkit.data.synth.gestures import GESTURES
+from handkit.data.synth.hand_model import forward_kinematics
+from handkit.geometry import (
+    finger_bend_angles,
+    palm_frame,
+    quat_angle,
+    quat_inverse,
+    quat_multiply,
+    quat_power,
+    quat_to_rotmat,
+    rotate_quat_frame,
+    rotmat_to_quat,
+    set_finger_bends,
+)
+from handkit.pipeline.records import HandRecord, record_from_joints
+from handkit.skeleton import SIDE_SWAP
+from handkit.teleop.types import INSPIRE_LOWER, INSPIRE_UPPER, ArmCommand
+
+ARMS = ("left", "right")
+MODES = ("angles", "semantic")
+#: Camera (x right, y down, z forward) -> robot (x forward, y left, z up), rows = robot axes. The
+#: robot stands in for the pilot facing the camera: towards the camera is robot forward, the
+#: pilot's left (image right) is robot left, up is up.
+CAMERA_TO_ROBOT = ((0.0, 0.0, -1.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0))
+#: Safety counters of :class:`TeleopMapper`, all start at 0.
+COUNTER_NAMES = (
+    "hand_missing",
+    "hand_nan",
+    "hand_low_score",
+    "duplicate_side",
+    "position_step_clamped",
+    "rotation_step_clamped",
+    "workspace_clamped",
+    "finger_clipped",
+    "gesture_unknown",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Posture:
+    """A stored hand posture: semantic meaning and the 6 Inspire commands in rad."""
+
+    meaning: str
+    hand: tuple[float, ...]
+
+
+#: Paper B Table II: gesture -> posture. The paper shows the postures only as photos; the
+#: command values (rad, INSPIRE_COMMANDS order) are the project's choices.
+PAPER_B_POSTURES: dict[str, Posture] = {
+    "5": Posture("relax", (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+    "C": Posture("hold", (0.9, 0.25, 0.75, 0.75, 0.75, 0.75)),
+    "7": Posture("pinch", (1.1, 0.4, 0.85, 0.85, 0.0, 0.0)),
+    "F": Posture("nip1", (1.15, 0.5, 1.05, 0.0, 0.0, 0.0)),
+    "O": Posture("nip2", (1.2, 0.45, 0.95, 0.95, 0.95, 0.95)),
+    "R": Posture("buckle1", (0.9, 0.55, 0.0, 0.0, 1.6, 1.6)),
+    "D": Posture("buckle2", (1.0, 0.5, 0.0, 1.2, 1.2, 1.2)),
+}
+
+
+def _vec(value: Any, size: int, name: str) -> tuple[float, ...]:
+    """A scalar (broadcast) or a length-``size`` sequence -> tuple of floats."""
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(size, float(arr))
+    if arr.shape != (size,) or not np.isfinite(arr).all():
+        raise ValueError(f"MappingConfig.{name}: expected a finite scalar or {size} values, got {value!r}")
+    return tuple(float(v) for v in arr)
+
+
+@dataclasses.dataclass(frozen=True)
+class MappingConfig:
+    """All mapping parameters; mirrored by ``conf/teleop/mapping/default.yaml``.
+
+    Positions in robot metres unless named ``_mm``; angles in rad; quaternions wxyz. ``kp`` and
+    ``kg`` accept a scalar (same gain on every axis / command).
+    """
+
+    arms: tuple[str, ...] = ARMS
+    mirror: bool = False
+    mode: str = "angles"
+    kp: tuple[float, ...] = (1.0, 1.0, 1.0)
+    ko: float = 1.0
+    kg: tuple[float, ...] = (1.0,) * 6
+    #: Bend angles θ_open of the relaxed open hand (the synthetic "5"), subtracted before k_g.
+    finger_open: tuple[float, ...] = (0.45, 0.45, 0.0, 0.0, 0.0, 0.0)
+    camera_to_robot: tuple[tuple[float, ...], ...] = CAMERA_TO_ROBOT
+    min_score: float = 0.5
+    max_step_m: float = 0.05
+    max_rot_step_rad: float = 0.35
+    mu: float = 1.0
+    initial_pos: dict[str, tuple[float, ...]] = dataclasses.field(
+        default_factory=lambda: {"left": (0.65, 0.3, 0.2), "right": (0.65, -0.3, 0.2)}
+    )
+    initial_quat: dict[str, tuple[float, ...]] = dataclasses.field(
+        default_factory=lambda: {"left": (1.0, 0.0, 0.0, 0.0), "right": (1.0, 0.0, 0.0, 0.0)}
+    )
+    workspace_min: dict[str, tuple[float, ...]] = dataclasses.field(
+        default_factory=lambda: {"left": (0.3, -0.2, -0.3), "right": (0.3, -0.8, -0.3)}
+    )
+    workspace_max: dict[str, tuple[float, ...]] = dataclasses.field(
+        default_factory=lambda: {"left": (1.1, 0.8, 0.7), "right": (1.1, 0.2, 0.7)}
+    )
+    postures: dict[str, Posture] = dataclasses.field(default_factory=lambda: dict(PAPER_B_POSTURES))
+
+    def __post_init__(self):
+        set_ = lambda name, value: object.__setattr__(self, name, value)
+        set_("arms", tuple(self.arms))
+        if not self.arms or any(a not in ARMS for a in self.arms) or len(set(self.arms)) != len(self.arms):
+            raise ValueError(f"MappingConfig.arms: expected distinct names from {ARMS}, got {self.arms!r}")
+        if self.mode not in MODES:
+            raise ValueError(f"MappingConfig.mode: expected one of {MODES}, got {self.mode!r}")
+        set_("kp", _vec(self.kp, 3, "kp"))
+        set_("kg", _vec(self.kg, 6, "kg"))
+        set_("finger_open", _vec(self.finger_open, 6, "finger_open"))
+        rot = np.asarray(self.camera_to_robot, dtype=np.float64)
+        if (
+            rot.shape != (3, 3)
+            or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-9)
+            or np.linalg.det(rot) < 0
+        ):
+            raise ValueError(
+                f"MappingConfig.camera_to_robot: expected a 3x3 rotation matrix, got {self.camera_to_robot!r}"
+            )
+        set_("camera_to_robot", tuple(tuple(float(v) for v in row) for row in rot))
+        for name, lo in (
+            ("ko", 0.0),
+            ("max_step_m", 0.0),
+            ("max_rot_step_rad", 0.0),
+            ("min_score", None),
+            ("mu", None),
+        ):
+            value = float(getattr(self, name))
+            if not np.isfinite(value) or (lo is not None and value <= lo):
+                raise ValueError(
+                    f"MappingConfig.{name}: expected a finite{' positive' if lo is not None else ''} number, got {value!r}"
+                )
+            set_(name, value)
+        for name, size in (
+            ("initial_pos", 3),
+            ("initial_quat", 4),
+            ("workspace_min", 3),
+            ("workspace_max", 3),
+        ):
+            table = getattr(self, name)
+            missing = [a for a in self.arms if a not in table]
+            if missing:
+                raise ValueError(f"MappingConfig.{name}: no entry for arm {missing[0]!r}")
+            set_(name, {a: _vec(table[a], size, f"{name}.{a}") for a in self.arms})
+        for a, q in self.initial_quat.items():
+            if abs(np.linalg.norm(q) - 1.0) > 1e-6:
+                raise ValueError(f"MappingConfig.initial_quat.{a}: {q} is not a unit quaternion")
+        for a in self.arms:
+            lo, hi, p0 = (
+                np.array(getattr(self, n)[a]) for n in ("workspace_min", "workspace_max", "initial_pos")
+            )
+            if not (lo <= p0).all() or not (p0 <= hi).all():
+                raise ValueError(
+                    f"MappingConfig.initial_pos.{a}: {tuple(p0)} is outside the workspace box [{lo}, {hi}]"
+                )
+        postures = {}
+        for gesture, p in self.postures.items():
+            if not isinstance(p, Posture):
+                if not isinstance(p, Mapping) or set(p) != {"meaning", "hand"}:
+                    raise ValueError(
+                        f"MappingConfig.postures.{gesture}: expected keys 'meaning' and 'hand', got {p!r}"
+                    )
+                p = Posture(**p)
+            hand = np.array(_vec(p.hand, 6, f"postures.{gesture}.hand"))
+            if (hand < INSPIRE_LOWER).any() or (hand > INSPIRE_UPPER).any():
+                raise ValueError(
+                    f"MappingConfig.postures.{gesture}.hand: {tuple(hand)} outside the Inspire ranges"
+                )
+            postures[str(gesture)] = Posture(str(p.meaning), tuple(hand))
+        set_("postures", postures)
+
+    @functools.cached_property
+    def camera_to_robot_quat(self) -> np.ndarray:
+        """:attr:`camera_to_robot` as a quaternion (4,) wxyz."""
+        return rotmat_to_quat(np.asarray(self.camera_to_robot))
+
+    @classmethod
+    def from_dict(cls, cfg: Mapping[str, Any]) -> MappingConfig:
+        """Build from a plain mapping (e.g. ``OmegaConf.to_container(cfg.mapping, resolve=True)``);
+        an unknown key raises naming it."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(cfg) - names)
+        if unknown:
+            raise ValueError(f"MappingConfig: unknown key {unknown[0]!r} (known: {sorted(names)})")
+        return cls(**dict(cfg))
+
+    def human_side(self, arm: str) -> str:
+        """The pilot hand that drives ``arm`` (f1)."""
+        return SIDE_SWAP[arm] if self.mirror else arm
+
+
+def initial_commands(config: MappingConfig) -> dict[str, ArmCommand]:
+    """The configured start pose of each arm, open hand, ``hold=True``."""
+    return {
+        a: ArmCommand(
+            np.array(config.initial_pos[a]), np.array(config.initial_quat[a]), np.zeros(6), hold=True
+        )
+        for a in config.arms
+    }
+
+
+def position_increment(delta_mm: np.ndarray, config: MappingConfig) -> np.ndarray:
+    """f2 (SPEC §6, paper B eq. 15): pilot wrist increment (..., 3) camera mm -> robot step
+    ``k_p ⊙ C Δ / 1000`` (..., 3) m."""
+    return np.asarray(config.kp) * (np.asarray(delta_mm) @ np.asarray(config.camera_to_robot).T) / 1000.0
+
+
+def orientation_increment(delta_quat: np.ndarray, config: MappingConfig) -> np.ndarray:
+    """f3 (SPEC §6): pilot palm increment ``ΔO_H`` (..., 4) wxyz, camera frame -> robot
+    increment ``(C ΔO_H C^T)^k_o`` (..., 4), to be left-multiplied onto ``O_R,i-1``."""
+    return quat_power(rotate_quat_frame(delta_quat, config.camera_to_robot_quat), config.ko)
+
+
+def finger_commands(angles: np.ndarray, config: MappingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """f4 (SPEC §6): bend angles (..., 6) rad -> (Inspire commands ``clip(k_g ⊙ (θ - θ_open))``
+    (..., 6) rad, bool (...,) True where a command exceeded its upper limit)."""
+    raw = np.asarray(config.kg) * (np.asarray(angles) - np.asarray(config.finger_open))
+    return np.clip(raw, INSPIRE_LOWER, INSPIRE_UPPER), (raw > INSPIRE_UPPER).any(-1)
+
+
+def shared_control_orientation(object_quat: np.ndarray, mu: float, start_quat: np.ndarray) -> np.ndarray:
+    """Paper B eq. 14, ``A_R = μ A_O``: the object's orientation (4,) wxyz (robot frame) scaled by
+    μ on the axis-angle, applied to the arm's start orientation (4,) -> target TCP quaternion (4,)."""
+    return quat_multiply(quat_power(np.asarray(object_quat, dtype=np.float64), mu), start_quat)
+
+
+@dataclasses.dataclass
+class _ArmState:
+    last: ArmCommand
+    start_quat: np.ndarray  # the arm's start orientation, the base of shared control
+    hand_pos_mm: np.ndarray | None = None  # last valid pilot wrist, camera mm
+    hand_quat: np.ndarray | None = None  # last valid pilot palm orientation, camera frame
+
+
+class TeleopMapper:
+    """Stateful per-frame mapping (see the module docstring).
+
+    ``initial`` overrides the configured start pose per arm (e.g. the simulator's home TCP pose).
+    """
+
+    def __init__(self, config: MappingConfig, initial: Mapping[str, ArmCommand] | None = None):
+        self.config = config
+        start = initial_commands(config)
+        if initial is not None:
+            missing = [a for a in config.arms if a not in initial]
+            if missing:
+                raise ValueError(f"TeleopMapper: initial has no command for arm {missing[0]!r}")
+            start = {a: dataclasses.replace(initial[a], hold=True) for a in config.arms}
+        self.state = {a: _ArmState(start[a], start[a].quat) for a in config.arms}
+        self.counts: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
+
+    def step(
+        self, records: Sequence[HandRecord], object_quats: Mapping[str, np.ndarray] | None = None
+    ) -> dict[str, ArmCommand]:
+        """One control frame: the frame's hand records (any sides, any number) -> ``{arm: ArmCommand}``.
+
+        ``object_quats[arm]`` (4,) wxyz, robot frame, switches that arm to shared control.
+        """
+        out = {}
+        for arm, st in self.state.items():
+            rec = self._pick(records, self.config.human_side(arm))
+            if rec is None:
+                st.last = dataclasses.replace(st.last, hold=True)
+            else:
+                obj = None if object_quats is None else object_quats.get(arm)
+                st.last = self._map(arm, st, rec, obj)
+            out[arm] = st.last
+        return out
+
+    def _pick(self, records: Sequence[HandRecord], side: str) -> HandRecord | None:
+        """The usable record of ``side`` (highest score), or None after counting why there is none."""
+        cands = [r for r in records if r.side == side]
+        if not cands:
+            self.counts["hand_missing"] += 1
+            return None
+        if len(cands) > 1:
+            self.counts["duplicate_side"] += 1
+        rec = max(cands, key=lambda r: r.score if np.isfinite(r.score) else -np.inf)
+        if not rec.is_finite:
+            self.counts["hand_nan"] += 1
+            return None
+        if rec.score < self.config.min_score:
+            self.counts["hand_low_score"] += 1
+            return None
+        return rec
+
+    def _map(self, arm: str, st: _ArmState, rec: HandRecord, object_quat: np.ndarray | None) -> ArmCommand:
+        cfg = self.config
+        hand_quat = rotmat_to_quat(palm_frame(rec.joints, rec.side))
+        pos, quat = st.last.pos, st.last.quat
+        if st.hand_pos_mm is not None:
+            step = position_increment(rec.wrist - st.hand_pos_mm, cfg)
+            length = np.linalg.norm(step)
+            if length > cfg.max_step_m:
+                step = step * (cfg.max_step_m / length)
+                self.counts["position_step_clamped"] += 1
+            pos = self._in_workspace(arm, pos + step)
+        if object_quat is not None:
+            target = shared_control_orientation(object_quat, cfg.mu, st.start_quat)
+            delta = quat_multiply(target, quat_inverse(quat))
+        elif st.hand_quat is not None:
+            delta = orientation_increment(quat_multiply(hand_quat, quat_inverse(st.hand_quat)), cfg)
+        else:
+            delta = np.array([1.0, 0.0, 0.0, 0.0])
+        angle = quat_angle(delta)
+        if angle > cfg.max_rot_step_rad:
+            delta = quat_power(delta, cfg.max_rot_step_rad / angle)
+            self.counts["rotation_step_clamped"] += 1
+        new_quat = quat_multiply(delta, quat)
+        new_quat = new_quat / np.linalg.norm(new_quat)
+        if new_quat @ quat < 0:
+            new_quat = -new_quat
+        st.hand_pos_mm, st.hand_quat = rec.wrist, hand_quat
+        return ArmCommand(pos, new_quat, self._hand(rec, st.last.hand), hold=False)
+
+    def _in_workspace(self, arm: str, pos: np.ndarray) -> np.ndarray:
+        clipped = np.clip(pos, self.config.workspace_min[arm], self.config.workspace_max[arm])
+        if not np.array_equal(clipped, pos):
+            self.counts["workspace_clamped"] += 1
+        return clipped
+
+    def _hand(self, rec: HandRecord, last: np.ndarray) -> np.ndarray:
+        """f4 or the semantic posture; an unknown gesture keeps the last hand command."""
+        if self.config.mode == "semantic":
+            posture = self.config.postures.get(rec.gesture) if rec.gesture is not None else None
+            if posture is None:
+                self.counts["gesture_unknown"] += 1
+                return last
+            return np.asarray(posture.hand)
+        hand, over = finger_commands(finger_bend_angles(rec.joints), self.config)
+        if over:  # clipping an open hand at 0 is normal, not a safety event
+            self.counts["finger_clipped"] += 1
+        return hand
+
+
+# --------------------------------------------------------------------------- inverse mapping
+#: Pilot wrist start (camera mm) per hand: 60 cm in front of the camera, hands 30 cm apart (the
+#: pilot faces the camera, so the right hand is on the image left).
+HUMAN_START_MM: dict[str, tuple[float, float, float]] = {
+    "right": (-150.0, 0.0, 600.0),
+    "left": (150.0, 0.0, 600.0),
+}
+#: Pilot palm start frame in the camera frame (columns d, n x d, n): fingers up, palm to the camera.
+HUMAN_START_FRAME = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+#: Gesture preset whose joints are the pilot's hand before :func:`set_finger_bends` poses it.
+PILOT_BASE_GESTURE = "5"
+
+Keyframes = Sequence[tuple[float, Mapping[str, ArmCommand]]]
+
+
+def _interpolate_keyframes(keyframes: Keyframes, arm: str, times: np.ndarray):
+    """Robot targets of ``arm`` at ``times`` (N,): linear in pos / hand, slerp in quat."""
+    kt = np.array([t for t, _ in keyframes] + [keyframes[-1][0] + 1.0])
+    cmds = [c[arm] for _, c in keyframes]
+    cmds.append(cmds[-1])
+    pos = np.stack([c.pos for c in cmds])
+    quat = np.stack([c.quat for c in cmds])
+    hand = np.stack([c.hand for c in cmds])
+    i = np.clip(np.searchsorted(kt, times, side="right") - 1, 0, len(kt) - 2)
+    s = ((times - kt[i]) / (kt[i + 1] - kt[i]))[:, None]
+    rel = quat_multiply(quat[i + 1], quat_inverse(quat[i]))
+    q = quat_multiply(quat_power(rel, s[:, 0]), quat[i])
+    return pos[i] + s * (pos[i + 1] - pos[i]), q, hand[i] + s * (hand[i + 1] - hand[i])
+
+
+def human_stream_from_robot_keyframes(
+    keyframes: Keyframes, config: MappingConfig, fps: float = 30.0, times: np.ndarray | None = None
+) -> list[list[HandRecord]]:
+    """Invert f1-f4: robot keyframes ``[(t_s, {arm: ArmCommand}), ...]`` -> pilot hand stream.
+
+    The robot starts at ``keyframes[0]``: drive ``TeleopMapper(config, initial=keyframes[0][1])``
+    with the returned frames and its commands equal the keyframe path (linear in position and
+    hand, slerp in orientation) sampled at ``times`` (default every 1/fps s from the first to the
+    last keyframe; the first time must be the first keyframe's). Each frame holds one record per
+    arm of ``config``, for the hand that drives it: the wrist moves by ``C^T (ΔP_R / k_p)``, the
+    palm by ``C^T (ΔO_R)^(1/k_o) C``, and the fingers are posed (:func:`set_finger_bends`) at the
+    bend angles ``G / k_g + θ_open``. Only angle mode is invertible. Raises ValueError naming the
+    keyframe / time when the path needs a clamp (workspace, step limits, finger range) or a
+    keyframe lacks an arm.
+    """
+    if config.mode != "angles":
+        raise ValueError(
+            f"human_stream_from_robot_keyframes: config.mode must be 'angles', got {config.mode!r}"
+        )
+    if not keyframes:
+        raise ValueError("human_stream_from_robot_keyframes: no keyframes")
+    kt = np.array([t for t, _ in keyframes], dtype=np.float64)
+    if (np.diff(kt) <= 0).any():
+        raise ValueError(f"keyframes: times must increase strictly, got {kt.tolist()}")
+    for k, (t, cmds) in enumerate(keyframes):
+        missing = [a for a in config.arms if a not in cmds]
+        if missing:
+            raise ValueError(f"keyframes[{k}] (t={t} s): no command for arm {missing[0]!r}")
+        for a in config.arms:
+            if (cmds[a].hand < INSPIRE_LOWER).any() or (cmds[a].hand > INSPIRE_UPPER).any():
+                raise ValueError(
+                    f"keyframes[{k}] (t={t} s): arm {a!r} hand {cmds[a].hand} outside the Inspire ranges"
+                )
+    if times is None:
+        times = kt[0] + np.arange(int(np.floor((kt[-1] - kt[0]) * fps + 1e-9)) + 1) / fps
+    times = np.asarray(times, dtype=np.float64)
+    if times[0] != kt[0] or (np.diff(times) <= 0).any() or times[-1] > kt[-1] + 1e-9:
+        raise ValueError("times: must increase strictly from the first keyframe time to at most the last")
+    if (np.asarray(config.kg) == 0).any():
+        raise ValueError(f"MappingConfig.kg: a zero gain {config.kg} cannot be inverted")
+    rot = np.asarray(config.camera_to_robot)
+    frames: list[list[HandRecord]] = [[] for _ in times]
+    for arm in config.arms:
+        side = config.human_side(arm)
+        pos, quat, hand = _interpolate_keyframes(keyframes, arm, times)
+        lo, hi = np.asarray(config.workspace_min[arm]), np.asarray(config.workspace_max[arm])
+        outside = ((pos < lo) | (pos > hi)).any(-1)
+        if outside.any():
+            i = int(np.argmax(outside))
+            raise ValueError(
+                f"keyframes: arm {arm!r} target {pos[i]} at t={times[i]:.3f} s is outside the workspace"
+            )
+        step = np.diff(pos, axis=0)
+        too_long = np.linalg.norm(step, axis=-1) > config.max_step_m
+        dq = quat_multiply(quat[1:], quat_inverse(quat[:-1]))
+        too_fast = quat_angle(dq) > config.max_rot_step_rad
+        for name, bad in (
+            ("position step > max_step_m", too_long),
+            ("rotation step > max_rot_step_rad", too_fast),
+        ):
+            if bad.any():
+                i = int(np.argmax(bad)) + 1
+                raise ValueError(
+                    f"keyframes: arm {arm!r} at t={times[i]:.3f} s: {name}; the mapping would clamp it"
+                )
+        wrist = np.asarray(HUMAN_START_MM[side]) + np.concatenate(
+            [np.zeros((1, 3)), np.cumsum((step / np.asarray(config.kp)) @ rot * 1000.0, axis=0)]
+        )
+        dq_human = rotate_quat_frame(
+            quat_power(dq, 1.0 / config.ko), quat_inverse(config.camera_to_robot_quat)
+        )
+        q_human = [rotmat_to_quat(HUMAN_START_FRAME)]
+        for d in dq_human:
+            q_human.append(quat_multiply(d, q_human[-1]))
+        base, _ = forward_kinematics(GESTURES[PILOT_BASE_GESTURE], side=side)
+        bends = hand / np.asarray(config.kg) + np.asarray(config.finger_open)
+        local = set_finger_bends(np.broadcast_to(base, (len(times), 21, 3)), bends, side)
+        to_cam = quat_to_rotmat(np.stack(q_human)) @ palm_frame(base, side).T  # (N, 3, 3)
+        joints = local @ np.swapaxes(to_cam, -1, -2) + wrist[:, None, :]
+        for i, t in enumerate(times):
+            frames[i].append(record_from_joints(i, t, side, joints[i]))
+    return frames
