@@ -4,6 +4,7 @@
 #   handkit-train -m experiment=pose3d_baseline,pose3d_cascade,pose3d_bone,pose3d_full preset=cpu
 defaults:
   - data: synth_crops
+  - fusion: null        # detection data: rgb | depth | fusion1 | fusion2 | fusion3 (paper B Table V)
   - model: pose3dnet
   - task: pose3d
   - trainer: default
@@ -13,7 +14,8 @@ defaults:
   - hydra: default
   - experiment: null
   - preset: paper
-  - optional preset_task@_global_: ${preset}_${task}   # per-task part of the preset
+  - optional preset_task@_global_: ${preset}_${task}     # per-task part of the preset
+  - optional preset_model@_global_: ${preset}_${model}   # per-network part of the preset
   - _self_
 
 experiment_name: ${hydra:runtime.choices.experiment}

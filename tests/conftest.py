@@ -36,3 +36,11 @@ def synth_crops(tmp_path_factory) -> Path:
     from handkit.data.synth import generate_dataset
 
     return generate_dataset(tmp_path_factory.mktemp("data") / "crops", n=48, seed=3, kind="crops", image_size=64, progress=False)
+
+
+@pytest.fixture(scope="session")
+def synth_scenes(tmp_path_factory) -> Path:
+    """40 synthetic upper-body scenes at 128x128 with two hands and a body each (train/val/test)."""
+    from handkit.data.synth import generate_dataset
+
+    return generate_dataset(tmp_path_factory.mktemp("data") / "scenes", n=40, seed=5, kind="scenes", image_size=128, progress=False)

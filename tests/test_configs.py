@@ -1,4 +1,4 @@
-"""Every experiment composes with both presets, and its objects instantiate."""
+"""Every experiment composes with both presets, and its objects instantiate and run on a batch."""
 
 from pathlib import Path
 
@@ -13,20 +13,34 @@ EXPERIMENTS = sorted(p.stem for p in (Path(CONF_DIR) / "experiment").glob("*.yam
 
 @pytest.mark.parametrize("preset", ["cpu", "paper"])
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
-def test_experiment_composes_and_builds(experiment, preset, tmp_path, synth_crops):
-    cfg = compose_config("train", [f"experiment={experiment}", f"preset={preset}", f"data.root={synth_crops}"], tmp_path)
+def test_experiment_composes_and_builds(experiment, preset, tmp_path, request):
+    detection = experiment.startswith("det_")
+    root = request.getfixturevalue("synth_scenes" if detection else "synth_crops")
+    cfg = compose_config("train", [f"experiment={experiment}", f"preset={preset}", f"data.root={root}"], tmp_path)
     assert cfg.experiment_name == experiment
     datamodule, task = build(cfg)
     if preset == "paper":
-        assert cfg.data.input_size == 256 and cfg.model.channels == 256 and cfg.data.batch_size == 8
-        assert list(cfg.task.optimizer.milestones) == [30, 60] and cfg.trainer.max_epochs == 100
+        if detection:  # SPEC §2 / §7: DLA-34 at 512x512, batch 32, lr 1.25e-4, 140 epochs, x0.1 at 90 and 120
+            assert cfg.data.input_size == 512 and cfg.model.width == 1.0 and cfg.data.batch_size == 32
+            assert list(cfg.task.optimizer.milestones) == [90, 120] and cfg.task.optimizer.lr == 1.25e-4
+        else:
+            assert cfg.data.input_size == 256 and cfg.model.channels == 256 and cfg.data.batch_size == 8
+            assert list(cfg.task.optimizer.milestones) == [30, 60] and cfg.trainer.max_epochs == 100
         return
     datamodule.setup("fit")
     batch = next(iter(datamodule.train_dataloader()))
+    task.train()
     out = task.model(batch["image"][:2])
-    assert out["joints3d"].shape == (2, 21, 3)
-    assert ("part_joints3d" in out) == bool(cfg.model.cascade)
-    assert torch.isfinite(out["joints3d"]).all()
+    if detection:
+        size = cfg.data.input_size // 4
+        assert out["center"].shape == (2, datamodule.num_classes, size, size)
+        assert ("corners" in out) == (cfg.model.name == "handdetnet")
+        assert ("body" in out) == (cfg.model.name == "duhandlocnet")
+        assert torch.isfinite(task.training_step(batch, 0))
+    else:
+        assert out["joints3d"].shape == (2, 21, 3)
+        assert ("part_joints3d" in out) == bool(cfg.model.cascade)
+        assert torch.isfinite(out["joints3d"]).all()
 
 
 def test_ablation_configs_differ_only_in_cascade_and_bone(tmp_path):
@@ -40,3 +54,9 @@ def test_ablation_configs_differ_only_in_cascade_and_bone(tmp_path):
         "pose3d_bone": (False, True),
         "pose3d_full": (True, True),
     }
+
+
+@pytest.mark.parametrize("fusion", ["rgb", "depth", "fusion1", "fusion2", "fusion3"])
+def test_fusion_group_selects_the_transform(fusion, tmp_path):
+    cfg = compose_config("train", ["experiment=det_fusion", f"fusion={fusion}"], tmp_path)
+    assert cfg.data.fusion == fusion and cfg.model.name == "handdetnet"

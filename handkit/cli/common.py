@@ -26,6 +26,16 @@ def cpu_has_native_bf16() -> bool:
 def register_resolvers() -> None:
     if not OmegaConf.has_resolver("handkit_cpu_precision"):
         OmegaConf.register_new_resolver("handkit_cpu_precision", lambda: "bf16-mixed" if cpu_has_native_bf16() else "32-true")
+    if not OmegaConf.has_resolver("handkit_num_classes"):
+        OmegaConf.register_new_resolver("handkit_num_classes", detection_num_classes)
+
+
+def detection_num_classes(classes: str) -> int:
+    """Center heatmap channels of a detection class setup: ``hand`` -> 1, ``sides`` (left/right) -> 2."""
+    setups = {"hand": 1, "sides": 2}
+    if classes not in setups:
+        raise ValueError(f"data.classes must be one of {sorted(setups)}, got {classes!r}")
+    return setups[classes]
 
 
 def build(cfg: DictConfig) -> tuple[L.LightningDataModule, L.LightningModule]:

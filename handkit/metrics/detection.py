@@ -26,6 +26,9 @@ is dropped.
 
 from __future__ import annotations
 
+import contextlib
+import logging
+
 import numpy as np
 import torch
 from torchmetrics.detection import MeanAveragePrecision
@@ -118,6 +121,18 @@ def _per_class(result: dict, key: str = "map_per_class") -> dict[int, float]:
     return {int(c): (float("nan") if v < 0 else float(v)) for c, v in zip(classes, values)}
 
 
+@contextlib.contextmanager
+def _quiet_evaluator():
+    """Silence faster_coco_eval's per-call INFO summary tables (the numbers are returned instead)."""
+    logger = logging.getLogger("faster_coco_eval")
+    level = logger.level
+    logger.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
 class DetectionEvaluator:
     """Accumulates per-image detections and ground truth; :meth:`compute` gives the metrics dict
     of the module docstring. ``protocol``: "coco" (only ``gt_ignore`` hands ignored) or "oxford"
@@ -201,9 +216,10 @@ class DetectionEvaluator:
         """Flat metrics dict (module docstring); AP is NaN where a class has no counted hand."""
         if not self._voc:
             raise ValueError("detection compute: no images were added with update()")
-        hand = self._hand.compute()
-        sides = _per_class(self._sides.compute())
-        sides50 = _per_class(self._sides50.compute())
+        with _quiet_evaluator():
+            hand = self._hand.compute()
+            sides = _per_class(self._sides.compute())
+            sides50 = _per_class(self._sides50.compute())
 
         def ap(v: torch.Tensor) -> float:
             return float("nan") if float(v) < 0 else float(v)

@@ -1,0 +1,3 @@
+# @package data
+# RGB-D early fusion (paper B Table V, SPEC §3): inverted depth D' replicated to 3 channels.
+fusion: depth

@@ -1,0 +1,3 @@
+# @package data
+# RGB-D early fusion (paper B Table V, SPEC §3): RGB only.
+fusion: rgb

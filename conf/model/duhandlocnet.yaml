@@ -1,0 +1,13 @@
+# DuHandLocNet (paper A, SPEC §2): the detector in parallel with a SimpleBaseline body network;
+# the body FK hand points give each hand its side and the biological constraint loss.
+defaults:
+  - centernet
+  - _self_
+name: duhandlocnet
+body_backbone: resnet50
+body_width: 1.0
+body_channels: 256
+body_weights: null
+fk_ratio: 0.3            # P_hand = P_wrist + r (P_wrist - P_elbow); fit it with handkit-data fit-fk-ratio
+gate_px: 64.0            # handedness gate, input px
+body_beta: 100.0         # body soft-argmax sharpness

@@ -1,0 +1,21 @@
+# @package _global_
+# The detectors shrunk for 2 CPU cores: 128 px scenes at 128 px input (32x32 output cells),
+# DLA-34 at a quarter of its channels, 32-channel heads, a few hundred steps.
+data:
+  input_size: 128
+  batch_size: 16
+  num_workers: 0
+  synth:
+    n: 2000
+    image_size: 128
+model:
+  width: 0.25
+  head_channels: 32
+task:
+  optimizer:
+    lr: 2.0e-3
+    milestones: [500]
+    interval: step
+trainer:
+  max_steps: 600
+  val_check_interval: 200

@@ -1,0 +1,152 @@
+"""Hand detection task: trains CenterNet / HandDetNet / DuHandLocNet and scores COCO AP per side (SPEC §2)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import nn
+
+from handkit.data.codecs import body_heatmap_targets, encode_centernet_targets
+from handkit.losses import detection_total_loss
+from handkit.metrics.detection import DetectionEvaluator
+
+
+def invert_affine(affine: torch.Tensor) -> torch.Tensor:
+    """(B, 2, 3) maps x -> A x + t; returns the (B, 2, 3) inverse."""
+    inv = torch.linalg.inv(affine[:, :, :2])
+    return torch.cat([inv, -(inv @ affine[:, :, 2:])], dim=2)
+
+
+def warp_boxes(affine: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
+    """Boxes (B, K, 4) xyxy through per-image affines (B, 2, 3): the axis-aligned extent of the
+    warped corners (exact for the letterbox's scale + shift)."""
+    x0, y0, x1, y1 = boxes.unbind(-1)
+    corners = torch.stack([torch.stack(c, -1) for c in ((x0, y0), (x1, y0), (x0, y1), (x1, y1))], dim=2)  # (B, K, 4, 2)
+    warped = corners @ affine[:, None, :, :2].transpose(-1, -2) + affine[:, None, None, :, 2]
+    return torch.cat([warped.amin(2), warped.amax(2)], dim=-1)
+
+
+class DetectionTask(L.LightningModule):
+    """LightningModule for the CenterNet-family hand detectors.
+
+    model: a detector with the :class:`handkit.models.centernet.CenterNet` contract (``stride``,
+    ``num_classes``, ``forward`` -> ``center``/``size``/``offset`` [+ ``corners``, ``body``],
+    ``decode``). loss: ``weights`` (:data:`handkit.losses.DETECTION_LOSS_WEIGHTS` keys),
+    ``radius_rule`` (CenterNet's ``original`` Gaussian radius or the ``corrected`` one),
+    ``min_overlap``, ``body_sigma`` (body heatmap Gaussian, heatmap px), ``bio_window``.
+    optimizer: ``lr``, ``weight_decay``, ``milestones``, ``gamma``, ``interval``.
+    metric: ``protocol`` (``coco`` | ``oxford``: GT hands <= ``small_hand_area`` px² ignored),
+    ``top_k`` detections per image.
+    """
+
+    def __init__(
+        self,
+        model: nn.Module,
+        loss: dict[str, Any],
+        optimizer: dict[str, Any],
+        metric: dict[str, Any],
+        monitor: str = "val/hand_ap",
+    ):
+        super().__init__()
+        self.save_hyperparameters(ignore=["model"])
+        self.model = model
+        self.monitor = monitor
+        self.loss_args = dict(loss)
+        self.optim_args = dict(optimizer)
+        self.metric_args = dict(metric)
+        self._evaluators: dict[str, DetectionEvaluator] = {}
+
+    def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.model(images)
+
+    # ----------------------------------------------------------------- training
+    def targets(self, batch: dict[str, torch.Tensor], out_hw: tuple[int, int]) -> dict[str, torch.Tensor]:
+        """Training targets of a batch at the model's output resolution."""
+        labels = batch["labels"]
+        # two-class setup: hands of unknown side have label -1 and no class target
+        targets = encode_centernet_targets(
+            batch["boxes"], labels.clamp(min=0), batch["valid"] & (labels >= 0), self.model.num_classes, out_hw,
+            self.model.stride, self.loss_args.get("radius_rule", "original"), self.loss_args.get("min_overlap", 0.7),
+        )
+        targets.update(labels=labels.clamp(min=0), sides=batch["sides"])
+        targets["body_heatmaps"] = body_heatmap_targets(
+            batch["body_kp"], batch["body_vis"], out_hw, self.model.stride, self.loss_args.get("body_sigma", 2.0)
+        )
+        targets["body_visible"] = batch["body_vis"]
+        return targets
+
+    def _loss(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        out = self.model(batch["image"])
+        targets = self.targets(batch, tuple(out["center"].shape[-2:]))
+        total, terms = detection_total_loss(
+            {k: v.float() for k, v in out.items()}, targets, self.loss_args.get("weights"), self.model.stride,
+            getattr(self.model, "fk_ratio", 0.3), self.loss_args.get("bio_window", 2),
+        )
+        return out, {"loss": total, **terms}
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        _, terms = self._loss(batch)
+        n = len(batch["image"])
+        self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "loss"}, batch_size=n)
+        self.log("train/loss", terms["loss"], prog_bar=True, batch_size=n)
+        return terms["loss"]
+
+    # ----------------------------------------------------------------- evaluation
+    @torch.no_grad()
+    def detect(self, images: torch.Tensor, affine: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Decoded top-k detections; boxes and centers in original px when ``affine`` (original ->
+        input) is given. ``sides`` (B, K): DuHandLocNet's body-assigned side, else the class for
+        a two-class model, else -1."""
+        out = self.model(images)
+        dets = self.model.decode({k: v.float() for k, v in out.items()}, self.metric_args.get("top_k", 100))
+        if "sides" not in dets:
+            dets["sides"] = dets["classes"] if self.model.num_classes == 2 else torch.full_like(dets["classes"], -1)
+        if affine is not None:
+            inv = invert_affine(affine.float())
+            dets["boxes"] = warp_boxes(inv, dets["boxes"])
+            dets["centers"] = dets["centers"] @ inv[:, :, :2].transpose(1, 2) + inv[:, None, :, 2]
+        return dets
+
+    def _evaluator(self, stage: str) -> DetectionEvaluator:
+        if stage not in self._evaluators:
+            self._evaluators[stage] = DetectionEvaluator(
+                self.metric_args.get("protocol", "coco"), self.metric_args.get("small_hand_area", 1500.0)
+            )
+        return self._evaluators[stage]
+
+    def _eval_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
+        _, terms = self._loss(batch)
+        self.log(f"{stage}/loss", terms["loss"], batch_size=len(batch["image"]), prog_bar=stage == "val")
+        dets = {k: v.cpu().numpy() for k, v in self.detect(batch["image"], batch["affine"]).items()}
+        valid = batch["valid"].cpu().numpy()
+        gt_boxes, gt_sides = batch["gt_boxes_orig"].cpu().numpy(), batch["sides"].cpu().numpy()
+        ev = self._evaluator(stage)
+        for b in range(len(valid)):
+            ev.update(dets["boxes"][b], dets["scores"][b], dets["sides"][b], gt_boxes[b][valid[b]], gt_sides[b][valid[b]])
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._eval_step("val", batch)
+
+    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        self._eval_step("test", batch)
+
+    def _finish(self, stage: str) -> None:
+        ev = self._evaluators.pop(stage, None)
+        if ev is None:
+            return
+        m = ev.compute()
+        self.log_dict({f"{stage}/{k}": float(v) for k, v in m.items() if isinstance(v, (int, float)) and np.isfinite(v)})
+
+    def on_validation_epoch_end(self) -> None:
+        self._finish("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._finish("test")
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        opt = torch.optim.Adam(self.parameters(), lr=self.optim_args["lr"], weight_decay=self.optim_args.get("weight_decay", 0.0))
+        sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(self.optim_args["milestones"]), gamma=self.optim_args["gamma"])
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": self.optim_args.get("interval", "epoch")}}
