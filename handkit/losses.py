@@ -1,6 +1,7 @@
 """Training losses, one function per loss of the papers, named after the paper's symbol.
 
-Sections: 3DHandPoseNet (paper A, SPEC §4) — L_FE, L_Ca, L_PR, L_len, L_dir, L_pose.
+Sections: 3DHandPoseNet (paper A, SPEC §4) — L_FE, L_Ca, L_PR, L_len, L_dir, L_pose; detection
+(SPEC §2) — L_ce / L_co, L_size, L_off, L_hm, L_b and the detectors' total.
 Every loss returns a scalar tensor averaged over the batch (B) unless stated otherwise.
 Optional ``joint_mask`` (B, 21) {0, 1} marks annotated joints; masked joints contribute zero.
 """
@@ -10,6 +11,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from handkit.data.codecs import fk_hand_points, from_heatmap_coords, soft_argmax_2d, windowed_soft_argmax
 from handkit.skeleton import HAND_BONES, HAND_PARTS, bone_vectors
 
 #: Below this squared length a vector is treated as zero (length 0, zero gradient).
@@ -173,3 +175,147 @@ def pose3d_total_loss(
         total = total + lambda_len * terms["loss_len"] + lambda_dir * terms["loss_dir"]
     terms["loss"] = total
     return terms
+
+
+# --------------------------------------------------------------------------- detection (SPEC §2)
+#: Default weights of detection_total_loss: CenterNet's 0.1 / 1 for size / offset, unit otherwise.
+DETECTION_LOSS_WEIGHTS: dict[str, float] = {
+    "lambda_size": 0.1,
+    "lambda_offset": 1.0,
+    "lambda_corner": 1.0,
+    "lambda_body": 1.0,
+    "lambda_bio": 1.0,
+}
+
+
+def center_focal_loss(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """CenterNet focal loss L_ce (SPEC §2), α = 2, β = 4, also L_co for the corner heatmaps.
+
+    logits (B, C, h, w) predicted heatmap before the sigmoid (Y = sigmoid(logits)); target Ŷ
+    (B, C, h, w) Gaussian-splatted, 1 exactly at the N hand cells:
+    ``-1/N Σ [(1-Y)^2 log Y if Ŷ = 1 else (1-Ŷ)^4 Y^2 log(1-Y)]``, N = number of Ŷ = 1 cells in
+    the batch (the sum itself when N = 0).
+    """
+    if logits.shape != target.shape:
+        raise ValueError(f"center_focal_loss: logits {tuple(logits.shape)} and target {tuple(target.shape)} differ")
+    prob = torch.sigmoid(logits)
+    pos = target == 1
+    pos_term = (1 - prob) ** 2 * F.logsigmoid(logits)
+    neg_term = (1 - target) ** 4 * prob**2 * F.logsigmoid(-logits)
+    loss = -torch.where(pos, pos_term, neg_term).sum()
+    return loss / pos.sum().clamp(min=1)
+
+
+def _gathered_l1(pred: torch.Tensor, target: torch.Tensor, index: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``1/N Σ_k |pred[:, :, index_k] − target_k|_1`` over the N masked hands.
+
+    pred (B, 2, h, w) map; target (B, M, 2); index (B, M) flat cells; mask (B, M) bool.
+    """
+    bsz, ch = pred.shape[:2]
+    at_cells = pred.flatten(2).gather(2, index[:, None, :].expand(bsz, ch, index.shape[1])).transpose(1, 2)
+    m = mask.to(pred.dtype)[..., None]
+    return ((at_cells - target).abs() * m).sum() / m.sum().clamp(min=1)
+
+
+def size_l1_loss(pred: torch.Tensor, target: torch.Tensor, index: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """L_size = 1/N Σ_k |ŵ_k − w_k| + |ĥ_k − h_k| at the GT center cells (SPEC §2).
+
+    pred (B, 2, h, w) output cells; target (B, M, 2); index (B, M) long; mask (B, M) bool.
+    (CenterNet's code averages over the 2N coordinates instead, i.e. half of this.)
+    """
+    return _gathered_l1(pred, target, index, mask)
+
+
+def offset_l1_loss(pred: torch.Tensor, target: torch.Tensor, index: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """L_off = 1/N Σ_k |O_p̃k − (p_k/S − p̃_k)| at the GT center cells (SPEC §2); shapes as
+    :func:`size_l1_loss`."""
+    return _gathered_l1(pred, target, index, mask)
+
+
+def body_heatmap_loss(pred: torch.Tensor, target: torch.Tensor, visible: torch.Tensor | None = None) -> torch.Tensor:
+    """L_hm = 1/k Σ_j ||h_j − ĥ_j||² (SPEC §2), the norm taken as the per-pixel mean (SimpleBaseline's
+    MSE): pred, target (B, k, h, w); visible (B, k) masks unannotated keypoints; mean over B and k."""
+    if pred.shape != target.shape:
+        raise ValueError(f"body_heatmap_loss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
+    per_joint = ((pred - target) ** 2).mean(dim=(-2, -1))  # (B, k)
+    if visible is not None:
+        per_joint = per_joint * visible.to(per_joint.dtype)
+    return per_joint.mean()
+
+
+def biological_constraint_loss(
+    center_logits: torch.Tensor,
+    body_heatmaps: torch.Tensor,
+    index: torch.Tensor,
+    labels: torch.Tensor,
+    sides: torch.Tensor,
+    mask: torch.Tensor,
+    stride: int,
+    fk_ratio: float = 0.3,
+    window: int = 2,
+    body_beta: float = 100.0,
+) -> torch.Tensor:
+    """L_b = 1/N Σ_k ||c_k − P_{s_k}|| / D (SPEC §2), differentiable through both heatmaps.
+
+    center_logits (B, C, h, w); body_heatmaps (B, 10, h', w'); index (B, M) flat GT center cells;
+    labels (B, M) class channel of each hand; sides (B, M) long 0 left / 1 right (-1 unknown:
+    not counted); mask (B, M) bool. c_k: soft-argmax of the center logits over the (2·window+1)²
+    cells around hand k's GT cell (softmax of the logits), at the cell middle ``(x + 0.5) S`` px.
+    P_s: :func:`fk_hand_points` of the body keypoints soft-argmaxed with ``body_beta``. D: the input
+    image diagonal ``S sqrt(h² + w²)``. N: the counted hands (0 -> loss 0).
+    """
+    h, w = center_logits.shape[-2:]
+    cells = torch.stack([index % w, torch.div(index, w, rounding_mode="floor")], dim=-1)
+    keep = mask & (sides >= 0)
+    channels = torch.where(keep, labels, 0).long()
+    centers = (windowed_soft_argmax(center_logits, cells, channels, window) + 0.5) * stride  # (B, M, 2) px
+    body_px = from_heatmap_coords(soft_argmax_2d(body_heatmaps, body_beta), stride)
+    hand_px = fk_hand_points(body_px, fk_ratio)  # (B, 2, 2)
+    target = hand_px.gather(1, sides.clamp(min=0).long()[..., None].expand(*sides.shape, 2))  # (B, M, 2)
+    dist = torch.linalg.vector_norm(centers - target, dim=-1)
+    diagonal = stride * (h**2 + w**2) ** 0.5
+    k = keep.to(dist.dtype)
+    return (dist * k).sum() / k.sum().clamp(min=1) / diagonal
+
+
+def detection_total_loss(
+    outputs: dict[str, torch.Tensor],
+    targets: dict[str, torch.Tensor],
+    weights: dict[str, float] | None = None,
+    stride: int = 4,
+    fk_ratio: float = 0.3,
+    bio_window: int = 2,
+    body_beta: float = 100.0,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Detector loss ``L_ce + λ_s L_size + λ_o L_off [+ λ_co L_co] [+ λ_hm L_hm + λ_b L_b]`` (SPEC §2).
+
+    outputs: a detector's dict (``center``, ``size``, ``offset``; ``corners`` and ``body`` when
+    present add their terms). targets: :func:`handkit.data.codecs.encode_centernet_targets`'s
+    dict plus, for ``body``, ``body_heatmaps`` (B, 10, h, w), ``body_visible`` (B, 10),
+    ``labels`` (B, M) and ``sides`` (B, M). weights: keys of DETECTION_LOSS_WEIGHTS (defaults
+    for missing ones). stride, fk_ratio, bio_window, body_beta: :func:`biological_constraint_loss`
+    (use the model's ``stride``, ``fk_ratio`` and ``body_beta``). Returns (total, unweighted terms ``loss_center``, ``loss_size``,
+    ``loss_offset``, ``loss_corner``, ``loss_body``, ``loss_bio``).
+    """
+    unknown = set(weights or {}) - set(DETECTION_LOSS_WEIGHTS)
+    if unknown:
+        raise ValueError(f"detection_total_loss: unknown weights {sorted(unknown)}; known {sorted(DETECTION_LOSS_WEIGHTS)}")
+    lam = {**DETECTION_LOSS_WEIGHTS, **(weights or {})}
+    index, mask = targets["index"], targets["mask"]
+    terms = {
+        "loss_center": center_focal_loss(outputs["center"], targets["center"]),
+        "loss_size": size_l1_loss(outputs["size"], targets["size"], index, mask),
+        "loss_offset": offset_l1_loss(outputs["offset"], targets["offset"], index, mask),
+    }
+    total = terms["loss_center"] + lam["lambda_size"] * terms["loss_size"] + lam["lambda_offset"] * terms["loss_offset"]
+    if "corners" in outputs:
+        terms["loss_corner"] = center_focal_loss(outputs["corners"], targets["corners"])
+        total = total + lam["lambda_corner"] * terms["loss_corner"]
+    if "body" in outputs:
+        terms["loss_body"] = body_heatmap_loss(outputs["body"], targets["body_heatmaps"], targets["body_visible"])
+        terms["loss_bio"] = biological_constraint_loss(
+            outputs["center"], outputs["body"], index, targets["labels"], targets["sides"], mask,
+            stride, fk_ratio, bio_window, body_beta,
+        )
+        total = total + lam["lambda_body"] * terms["loss_body"] + lam["lambda_bio"] * terms["loss_bio"]
+    return total, terms

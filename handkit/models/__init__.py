@@ -34,4 +34,4 @@ def list_models() -> list[str]:
 
 
 # Importing the model modules registers them.
-from handkit.models import pose3dnet  # noqa: F401
+from handkit.models import centernet, duhandlocnet, handdetnet, pose3dnet  # noqa: F401

@@ -84,6 +84,7 @@ class DetectionTask(L.LightningModule):
         total, terms = detection_total_loss(
             {k: v.float() for k, v in out.items()}, targets, self.loss_args.get("weights"), self.model.stride,
             getattr(self.model, "fk_ratio", 0.3), self.loss_args.get("bio_window", 2),
+            getattr(self.model, "body_beta", 100.0),
         )
         return out, {"loss": total, **terms}
 

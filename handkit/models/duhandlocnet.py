@@ -1,0 +1,70 @@
+"""DuHandLocNet (paper A, SPEC §2): the CenterNet hand detector in parallel with a SimpleBaseline
+body-pose subnetwork whose forward-kinematics hand points constrain and label the hands."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from handkit.data.codecs import assign_handedness, fk_hand_points, from_heatmap_coords, soft_argmax_2d
+from handkit.models import register_model
+from handkit.models.backbones import ResNetC5
+from handkit.models.centernet import CenterNet
+from handkit.models.heads import DeconvHeatmapHead
+from handkit.skeleton import NUM_BODY_KEYPOINTS
+
+
+class SimpleBaselineBody(nn.Module):
+    """SimpleBaseline body pose: ResNet C5 + 3 deconvs -> (B, k, H/4, W/4) body heatmaps."""
+
+    def __init__(self, backbone: str = "resnet50", width: float = 1.0, channels: int = 256,
+                 num_keypoints: int = NUM_BODY_KEYPOINTS, weights: str | None = None):
+        super().__init__()
+        self.backbone = ResNetC5(backbone, width, weights)
+        self.head = DeconvHeatmapHead(self.backbone.channels, num_keypoints, channels)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.head(self.backbone(images))
+
+
+@register_model("duhandlocnet")
+class DuHandLocNet(CenterNet):
+    """Dual-hand localisation: :class:`CenterNet` ∥ :class:`SimpleBaselineBody`.
+
+    Args (besides CenterNet's):
+        body_backbone: timm ResNet of the body net (``resnet50``); body_width: its channel
+            multiplier; body_channels: deconv filters (256); body_weights: optional local checkpoint.
+        fk_ratio: r of the FK hand point ``P_wrist + r (P_wrist - P_elbow)``.
+        gate_px: handedness gate, input px: a hand takes the nearest FK point's side when closer.
+        body_beta: soft-argmax sharpness on the body heatmaps (peak ~1).
+
+    ``forward`` adds ``body`` (B, 10, H/4, W/4) heatmaps to CenterNet's outputs.
+    """
+
+    def __init__(
+        self, num_classes: int = 1, width: float = 1.0, head_channels: int = 256, input_size: int = 512,
+        weights: str | None = None, body_backbone: str = "resnet50", body_width: float = 1.0,
+        body_channels: int = 256, body_weights: str | None = None, fk_ratio: float = 0.3,
+        gate_px: float = 64.0, body_beta: float = 100.0,
+    ):
+        super().__init__(num_classes, width, head_channels, input_size, weights)
+        self.body_net = SimpleBaselineBody(body_backbone, body_width, body_channels, NUM_BODY_KEYPOINTS, body_weights)
+        self.fk_ratio = fk_ratio
+        self.gate_px = gate_px
+        self.body_beta = body_beta
+
+    def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
+        out = self.detection_heads(self.features(images))
+        out["body"] = self.body_net(images)
+        return out
+
+    def decode(self, outputs: dict[str, torch.Tensor], k: int = 100) -> dict[str, torch.Tensor]:
+        """CenterNet detections plus ``body_points`` (B, 10, 2) px, ``hand_points`` (B, 2, 2) px
+        FK [left, right], and ``sides`` (B, K) long (0 left, 1 right, -1 unknown): the nearest FK
+        point within ``gate_px``, else the class (2 classes) or unknown (1 class)."""
+        dets = super().decode(outputs, k)
+        body_points = from_heatmap_coords(soft_argmax_2d(outputs["body"], self.body_beta), self.stride)
+        hand_points = fk_hand_points(body_points, self.fk_ratio)
+        class_sides = dets["classes"] if self.num_classes == 2 else torch.full_like(dets["classes"], -1)
+        sides = assign_handedness(dets["centers"], class_sides, hand_points, self.gate_px)
+        return {**dets, "body_points": body_points, "hand_points": hand_points, "sides": sides}
