@@ -152,3 +152,22 @@ def grid(tiles: list[np.ndarray], cols: int, fill=(0, 0, 0)) -> np.ndarray:
         r, c = divmod(i, cols)
         out[r * h : (r + 1) * h, c * w : (c + 1) * w] = tile
     return out
+
+
+def draw_detections(
+    rgb: np.ndarray, boxes: np.ndarray, scores: np.ndarray, sides: np.ndarray, score_thresh: float = 0.3,
+    hand_points: np.ndarray | None = None,
+) -> np.ndarray:
+    """BGR copy of an RGB image with the detections above ``score_thresh``: box and L / R / ? label with
+    score (sides 0 left, 1 right, -1 unknown) and, for DuHandLocNet, its FK hand points (2, 2) px as
+    crosses in the side colours."""
+    img = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)
+    names = {0: "left", 1: "right", -1: "unknown"}
+    for box, score, side in zip(boxes, scores, sides):
+        if score >= score_thresh:
+            draw_hand_instance(img, box, names[int(side)], score=float(score), thickness=1)
+    if hand_points is not None:
+        for p, side in zip(hand_points, ("left", "right")):
+            if np.isfinite(p).all():
+                cv2.drawMarker(img, _pt(p), SIDE_COLORS[side], cv2.MARKER_CROSS, 10, 2)
+    return img

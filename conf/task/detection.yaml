@@ -22,3 +22,4 @@ metric:
   protocol: coco           # coco | oxford (GT hands <= small_hand_area px^2 ignored)
   small_hand_area: 1500.0
   top_k: 100
+  figure_score: 0.3        # detections drawn in the run's detections_test.png

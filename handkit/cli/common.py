@@ -62,6 +62,7 @@ def run_record(cfg: DictConfig, datamodule: L.LightningDataModule, task: L.Light
         "protocol": OmegaConf.to_container(cfg.task.get("metric", {}), resolve=True),
         "metrics": metrics,
         "curves": getattr(task, "curves", {}),
+        "speed": getattr(task, "speed", {}),
         "summary": summary,
     }
 

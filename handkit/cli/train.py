@@ -42,6 +42,7 @@ def train(cfg: DictConfig) -> dict:
         "fit_seconds": round(fit_s, 2),
         "parameters": int(sum(p.numel() for p in task.parameters())),
         "model": OmegaConf.to_container(cfg.model, resolve=True),
+        "data": OmegaConf.to_container(cfg.data, resolve=True),
         "loss": OmegaConf.to_container(cfg.task.get("loss", {}), resolve=True),
     }
     record = run_record(cfg, datamodule, task, metrics, summary)

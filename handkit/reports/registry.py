@@ -5,10 +5,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from handkit.reports.detection import detection_sides_table, detection_table, fusion_table
 from handkit.reports.tables import pose3d_ablation
 from handkit.reports.teleop import teleop_b8
 
 REPORTS: dict[str, Callable[..., list[Path]]] = {
     "ablation": pose3d_ablation,
+    "detection": detection_table,
+    "detection_sides": detection_sides_table,
+    "fusion": fusion_table,
     "teleop": teleop_b8,
 }

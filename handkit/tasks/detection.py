@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
 from typing import Any
 
+import cv2
 import lightning as L
 import numpy as np
 import torch
 from torch import nn
 
 from handkit.data.codecs import body_heatmap_targets, encode_centernet_targets
+from handkit.data.transforms import IMAGENET_MEAN, IMAGENET_STD
 from handkit.losses import detection_total_loss
 from handkit.metrics.detection import DetectionEvaluator
+from handkit.viz import draw_detections, grid
+
+#: test images drawn into ``detections_test.png`` (the detections-with-sides figure)
+NUM_EXAMPLES = 8
 
 
 def invert_affine(affine: torch.Tensor) -> torch.Tensor:
@@ -39,7 +47,8 @@ class DetectionTask(L.LightningModule):
     ``min_overlap``, ``body_sigma`` (body heatmap Gaussian, heatmap px), ``bio_window``.
     optimizer: ``lr``, ``weight_decay``, ``milestones``, ``gamma``, ``interval``.
     metric: ``protocol`` (``coco`` | ``oxford``: GT hands <= ``small_hand_area`` px² ignored),
-    ``top_k`` detections per image.
+    ``top_k`` detections per image, ``figure_score`` (score threshold of the test figure
+    ``detections_test.png`` written into the run folder).
     """
 
     def __init__(
@@ -58,6 +67,9 @@ class DetectionTask(L.LightningModule):
         self.optim_args = dict(optimizer)
         self.metric_args = dict(metric)
         self._evaluators: dict[str, DetectionEvaluator] = {}
+        self._examples: list[np.ndarray] = []
+        self.speed: dict[str, float] = {}  # filled after testing (measure_fps)
+        self._input_shape: tuple[int, ...] = (1, 3, 512, 512)
 
     def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
         return self.model(images)
@@ -127,6 +139,19 @@ class DetectionTask(L.LightningModule):
         ev = self._evaluator(stage)
         for b in range(len(valid)):
             ev.update(dets["boxes"][b], dets["scores"][b], dets["sides"][b], gt_boxes[b][valid[b]], gt_sides[b][valid[b]])
+        self._input_shape = tuple(batch["image"].shape)
+        if stage == "test" and len(self._examples) < NUM_EXAMPLES:
+            self._draw_examples(batch["image"][: NUM_EXAMPLES - len(self._examples)])
+
+    def _draw_examples(self, images: torch.Tensor) -> None:
+        """Detections (input px) with side labels drawn on the network's input images."""
+        dets = {k: v.cpu().numpy() for k, v in self.detect(images).items()}
+        rgb = images.permute(0, 2, 3, 1).float().cpu().numpy() * IMAGENET_STD + IMAGENET_MEAN
+        rgb = (rgb * 255).clip(0, 255).astype(np.uint8)
+        for b in range(len(rgb)):
+            hand_points = dets["hand_points"][b] if "hand_points" in dets else None
+            self._examples.append(draw_detections(rgb[b], dets["boxes"][b], dets["scores"][b], dets["sides"][b],
+                                                  self.metric_args.get("figure_score", 0.3), hand_points))
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         self._eval_step("val", batch)
@@ -146,7 +171,31 @@ class DetectionTask(L.LightningModule):
 
     def on_test_epoch_end(self) -> None:
         self._finish("test")
+        if self._examples and self.trainer.is_global_zero:
+            out = Path(self.trainer.default_root_dir) / "detections_test.png"
+            cv2.imwrite(str(out), grid(self._examples, cols=4))
+        self._examples = []
 
+    def on_test_end(self) -> None:
+        self.speed = self.measure_fps(self._input_shape)
+
+    @torch.no_grad()
+    def measure_fps(self, shape: tuple[int, ...], repeats: int = 20) -> dict[str, float]:
+        """Eager batch-1 inference frames/s (forward + decoding) on this process's threads; the
+        benchmark (benchmarks/bench_detection_speed.py) compares execution paths."""
+        was_training = self.model.training
+        self.model.eval()
+        x = torch.zeros((1, *shape[1:]), device=self.device)
+        self.detect(x)  # warm-up
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            self.detect(x)
+            times.append(time.perf_counter() - start)
+        self.model.train(was_training)
+        median = float(np.median(times))
+        return {"fps_batch1": 1.0 / median, "ms_batch1": 1000.0 * median, "threads": float(torch.get_num_threads()),
+                "input_size": float(shape[-1])}
     def configure_optimizers(self) -> dict[str, Any]:
         opt = torch.optim.Adam(self.parameters(), lr=self.optim_args["lr"], weight_decay=self.optim_args.get("weight_decay", 0.0))
         sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(self.optim_args["milestones"]), gamma=self.optim_args["gamma"])
