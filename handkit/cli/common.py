@@ -26,6 +26,8 @@ def cpu_has_native_bf16() -> bool:
 def register_resolvers() -> None:
     if not OmegaConf.has_resolver("handkit_cpu_precision"):
         OmegaConf.register_new_resolver("handkit_cpu_precision", lambda: "bf16-mixed" if cpu_has_native_bf16() else "32-true")
+    if not OmegaConf.has_resolver("handkit_conf_dir"):  # teleop.yaml's search path for its groups
+        OmegaConf.register_new_resolver("handkit_conf_dir", lambda: CONF_DIR)
     if not OmegaConf.has_resolver("handkit_num_classes"):
         OmegaConf.register_new_resolver("handkit_num_classes", detection_num_classes)
 

@@ -378,7 +378,7 @@ HUMAN_START_MM: dict[str, tuple[float, float, float]] = {
     "left": (150.0, 0.0, 600.0),
 }
 #: Pilot palm start frame in the camera frame (columns d, n x d, n): fingers up, palm to the camera.
-HUMAN_START_FRAME = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+HUMAN_START_FRAME = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 #: Gesture preset whose joints are the pilot's hand before :func:`set_finger_bends` poses it.
 PILOT_BASE_GESTURE = "5"
 

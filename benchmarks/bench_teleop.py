@@ -1,0 +1,126 @@
+"""Teleop speed on one core: mapping + IK per control frame, and simulation speed x real time.
+
+Run: ``python benchmarks/bench_teleop.py [--repeats 3]``. Writes ``reports/teleop_speed.md``:
+
+- per-frame wall time of ``TeleopMapper.step`` + one ``DLSIK.solve`` per arm (the work between two
+  camera frames, what ``handkit.teleop.sim.simulate`` logs as ``frame_compute_s``), median / p90 / max
+  over the frames of a 10 s circle stream, for both robots (aim: under 1 ms);
+- the whole servo loop (mapping, IK, 2 ms physics steps, logging) as simulated seconds per wall
+  second for the circle, box carry and cup insertion scenarios driven by the scripted pilot.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
+
+from benchmarks.machine import machine_line
+from handkit.teleop import scenarios
+from handkit.teleop.ik import DLSIK
+from handkit.teleop.mapping import MappingConfig, TeleopMapper
+from handkit.teleop.pilots import keyframe_pilot, move_pilot
+from handkit.teleop.robot import build_robot
+from handkit.teleop.sim import FRAME_RATE, initial_commands, simulate
+
+REPORTS = Path(__file__).resolve().parents[1] / "reports"
+ROBOTS = ("baxter_inspire", "ur5_inspire")
+
+
+def frame_times_ms(robot_name: str, repeats: int) -> np.ndarray:
+    """Wall ms of mapping + IK (all arms) per frame of a 10 s circle stream, over ``repeats`` passes."""
+    robot = build_robot(robot_name)
+    ik = DLSIK(robot)
+    start = initial_commands(robot, ik)
+    config = MappingConfig(arms=robot.arms)
+    frames = move_pilot("circle", config, duration_s=10.0)
+    dt = 1.0 / FRAME_RATE
+    out = []
+    for _ in range(repeats):
+        mapper = TeleopMapper(config, initial=start)
+        q = {a: robot.init_arm_q[a].copy() for a in robot.arms}
+        for recs in frames:
+            t0 = time.perf_counter()
+            commands = mapper.step(recs)
+            for a, c in commands.items():
+                q[a] = ik.solve(a, q[a], c.pos, c.quat, max_delta=robot.max_joint_velocity[a] * dt).q
+            out.append(time.perf_counter() - t0)
+    return np.asarray(out) * 1000.0
+
+
+def sim_speed(scenario: str, robot_name: str = "baxter_inspire") -> tuple[float, float]:
+    """(simulated s, wall s) of one scripted run of ``scenario`` through mapping, IK and physics."""
+    task = scenario in ("box_carry", "cup_insertion")
+    robot = build_robot(robot_name, scenario if task else None)
+    ik = DLSIK(robot)
+    start = initial_commands(robot, ik)
+    config = MappingConfig(arms=robot.arms)
+    if task:
+        script = {"box_carry": scenarios.box_carry_keyframes, "cup_insertion": scenarios.cup_insertion_keyframes}
+        frames = keyframe_pilot(script[scenario](start), config)
+    else:
+        frames = move_pilot(scenario, config, duration_s=10.0)
+    mapper = TeleopMapper(config, initial=start)
+    t0 = time.perf_counter()
+    log = simulate(robot, (mapper.step(f) for f in frames), ik=ik)
+    return float(log["t"][-1]), time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3, help="passes over the 301-frame stream per robot")
+    args = ap.parse_args()
+    lines = [
+        "# Teleop speed (one core)",
+        "",
+        (
+            "`python benchmarks/bench_teleop.py` — mapping + IK per control frame (`TeleopMapper.step` + one "
+            "`DLSIK.solve` per arm, 1 DLS iteration, warm start), over a 10 s circle stream at 30 Hz "
+            f"({args.repeats} passes); aim < 1 ms for both arms."
+        ),
+        "",
+        "| robot | arms | frames | median ms | p90 ms | max ms |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in ROBOTS:
+        ms = frame_times_ms(name, args.repeats)
+        arms = 2 if name == "baxter_inspire" else 1
+        lines.append(f"| {name} | {arms} | {ms.size} | {np.median(ms):.3f} | {np.percentile(ms, 90):.3f} | "
+                     f"{ms.max():.3f} |")
+        print(lines[-1], flush=True)
+    lines += [
+        "",
+        (
+            "Servo loop speed: scripted pilot -> mapping -> IK -> MuJoCo at dt 2 ms with logging every step "
+            "(`handkit.teleop.sim.simulate`), Baxter + 2 Inspire-like hands."
+        ),
+        "",
+        "| scenario | simulated s | wall s | x real time |",
+        "|---|---|---|---|",
+    ]
+    for scenario in ("circle", "box_carry", "cup_insertion"):
+        sim_s, wall_s = sim_speed(scenario)
+        lines.append(f"| {scenario} | {sim_s:.2f} | {wall_s:.2f} | {sim_s / wall_s:.1f} |")
+        print(lines[-1], flush=True)
+    lines += ["", machine_line()]
+    if os.getloadavg()[0] > (os.cpu_count() or 1):
+        lines.append("The load exceeded the cores during the run: other processes shared them, which inflates "
+                     "the p90 / max frame times and lowers the real-time factors; the medians are the robust figures.")
+    lines.append("")
+    REPORTS.mkdir(exist_ok=True)
+    (REPORTS / "teleop_speed.md").write_text("\n".join(lines))
+    print(f"wrote {REPORTS / 'teleop_speed.md'}")
+
+
+if __name__ == "__main__":
+    main()

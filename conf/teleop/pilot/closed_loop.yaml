@@ -1,0 +1,13 @@
+# Closed-loop perception pilot (handkit.teleop.closed_loop): the scripted move stream rendered as RGB-D,
+# hands estimated by 3DHandPoseNet (+ depth for the wrist), then mapped. Move scenarios only.
+# ckpt_path null: an untrained CPU-preset network, flagged "perception: untrained" in the result.
+name: closed_loop
+reference_kp: 1.0     # as pilot=scripted: the stream is drawn for this position gain
+ckpt_path: null
+gesture: "5"
+image_size: 128        # rendered frame side, px
+depth_window: 5        # median window around the predicted wrist, px
+depth_gap_mm: 100.0    # window pixels further than this behind the hand's nearest surface are background
+noise_mm: 0.0
+dropouts: []
+swaps: []

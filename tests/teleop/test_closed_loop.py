@@ -1,0 +1,113 @@
+"""Closed-loop perception pilot: geometry helpers, rendering, the crop -> network -> depth -> record
+path (with an oracle network), and a scored closed-loop run through handkit-teleop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from handkit.cli.teleop import teleop
+from handkit.data.codecs import to_heatmap_coords
+from handkit.data.synth.render import project
+from handkit.data.transforms import square_crop_affine, warp_points
+from handkit.geometry import normalize_root_relative
+from handkit.skeleton import REFERENCE_BONES, ROOT_JOINTS
+from handkit.teleop import closed_loop as CL
+from handkit.teleop.mapping import MappingConfig
+from handkit.teleop.pilots import move_pilot
+from tests.conftest import compose_config
+
+
+def test_geometry_helpers_exact():
+    angle = 0.3
+    rot = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
+    src = np.random.default_rng(0).normal(size=(21, 3)) * 50
+    r, t = CL.fit_rigid(src, src @ rot.T + [10.0, -5.0, 600.0])
+    np.testing.assert_allclose(r, rot, atol=1e-12)
+    np.testing.assert_allclose(t, [10.0, -5.0, 600.0], atol=1e-9)
+    K = np.array([[100.0, 0.0, 64.0], [0.0, 100.0, 32.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(CL.back_project(np.array([74.0, 22.0]), 500.0, K), [50.0, -50.0, 500.0])
+    depth = np.zeros((9, 9), np.uint16)
+    depth[3:6, 3:6] = [[600, 601, 602], [603, 0, 2000], [2100, 604, 605]]
+    # window 3 around (4, 4): 0 is invalid, 2000 / 2100 lie > 100 mm behind the nearest surface (600)
+    assert CL.depth_at(depth, np.array([4.2, 3.8]), 3, near_mm=600.0, gap_mm=100.0) == 602.5
+    assert np.isnan(CL.depth_at(depth, np.array([0.0, 0.0]), 3, near_mm=600.0, gap_mm=100.0))
+    assert CL.nearest_surface_mm(depth, np.array([3.0, 3.0, 6.0, 6.0]), percentile=0.0) == 600.0
+    K = CL.framing_intrinsics(np.array([[-100.0, 0.0, 500.0], [100.0, 50.0, 500.0]]), 64, margin_mm=50.0)
+    uv = project(np.array([[-150.0, -50.0, 500.0], [150.0, 100.0, 500.0]]), K)  # the padded corners
+    np.testing.assert_allclose(uv, [[-0.5, 15.5], [63.5, 47.5]])  # x fills the image edge to edge
+    assert CL.reference_bone_mm("middle_mcp_pip") > 20.0
+
+
+@pytest.fixture(scope="module")
+def sequence():
+    truth = move_pilot("circle", MappingConfig(), duration_s=0.3, gesture="5")
+    return CL.render_sequence(truth, "5", image_size=128, seed=1)
+
+
+def test_render_sequence_shows_both_hands_with_depth(sequence):
+    assert sequence.rgb.shape == (10, 128, 128, 3) and sequence.depth.dtype == np.uint16
+    for i, recs in enumerate(sequence.truth):
+        for rec in recs:
+            box = sequence.boxes[rec.side][i]
+            uv = project(rec.joints_abs, sequence.K)
+            assert (uv >= box[:2] - 2).all() and (uv <= box[2:] + 2).all()  # the joints lie in the mask box
+            z = CL.depth_at(sequence.depth[i], project(rec.wrist, sequence.K), 5,
+                            CL.nearest_surface_mm(sequence.depth[i], box), 100.0)
+            assert CL.hm.WRIST_RADIUS - 2 <= rec.wrist[2] - z <= CL.hm.FOREARM_STUB[1] + 2  # wrist / forearm skin
+    with pytest.raises(ValueError, match="frame 0 holds no hand"):
+        CL.render_sequence([[]] + sequence.truth, "5")
+
+
+class OracleNet(nn.Module):
+    """Returns, crop by crop, the ground-truth normalised joints and a one-hot wrist heatmap."""
+
+    def __init__(self, joints: np.ndarray, wrist_hm: np.ndarray, size: int):
+        super().__init__()
+        self.joints, self.wrist_hm, self.size, self.used = torch.as_tensor(joints), wrist_hm, size, 0
+
+    def forward(self, images):
+        n, s = len(images), self.size // 4
+        heat = torch.zeros(n, 21, s, s)
+        for k, (x, y) in enumerate(np.rint(self.wrist_hm[self.used: self.used + n]).astype(int)):
+            heat[k, 0, y, x] = 1.0
+        out = {"heatmaps": [heat], "joints3d": self.joints[self.used: self.used + n]}
+        self.used += n
+        return out
+
+
+def test_perception_path_recovers_the_truth_with_an_oracle_network(sequence):
+    est = CL.untrained_estimator()
+    joints, wrist_hm = [], []
+    for i, recs in enumerate(sequence.truth):
+        for rec in recs:
+            affine = square_crop_affine(sequence.boxes[rec.side][i], est.input_size, est.crop_enlarge)
+            uv = warp_points(affine, project(rec.wrist, sequence.K)[None])[0]
+            kp3d = rec.joints_abs.copy()
+            if rec.side == "left":  # the network sees left hands mirrored into right hands
+                uv[0] = est.input_size - 1 - uv[0]
+                kp3d[:, 0] *= -1
+            norm, _, _ = normalize_root_relative(kp3d, ROOT_JOINTS["middle_mcp"], REFERENCE_BONES[est.scale_bone])
+            joints.append(norm)
+            wrist_hm.append(to_heatmap_coords(uv, est.heatmap_stride))
+    est.network = OracleNet(np.stack(joints), np.stack(wrist_hm), est.input_size)
+    stream, errors = CL.perceive_sequence(sequence, est, gesture="5")
+    assert errors["hands_estimated"] == 20 and errors["hands_missed"] == 0
+    assert errors["pose_epe_mm"] < 1e-6  # exact joints, the reference bone is the pilot's
+    assert errors["wrist_err_mean_mm"] < 15.0  # heatmap quantisation (stride 4) + depth noise
+    assert [[r.side for r in f] for f in stream] == [[r.side for r in f] for f in sequence.truth]
+    assert all(r.gesture == "5" and r.score == 1.0 for f in stream for r in f)
+
+
+def test_closed_loop_run_is_scored_and_flagged_untrained(tmp_path):
+    cfg = compose_config("teleop", ["pilot=closed_loop", "robot=ur5_inspire", "scenario.duration_s=1.7"], tmp_path)
+    record = teleop(cfg)
+    m = record["metrics"]
+    assert record["perception"] == "untrained" and record["perception_network"] == "untrained"
+    assert m["perception/hands_estimated"] + m["perception/hands_missed"] == 52
+    assert np.isfinite(m["track_mean_mm"]) and np.isfinite(m["latency_ms"])
+    assert "right/mapping_mean_mm" in m  # the ideal path: perception error shows as mapping error
+    with pytest.raises(ValueError, match="closed_loop renders the move paths only"):
+        teleop(compose_config("teleop", ["pilot=closed_loop", "scenario=box_carry"], tmp_path / "box"))
