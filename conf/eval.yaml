@@ -5,7 +5,7 @@ defaults:
   - paths: default
   - hydra: default
   - data: null           # a data config (e.g. data=synth_crops); default: the run's own data config
-  - protocol: as_trained # rhd | rhd_minimal_hand | freihand | do_ed; or single keys, protocol.alignment=...
+  - protocol: as_trained # pose: rhd | rhd_minimal_hand | freihand | do_ed; detection: egohands | oxford; or single keys
   - _self_
 
 ckpt_path: ???

@@ -6,3 +6,5 @@ keypoints: null
 curve_mm: null
 auc_mm: null
 min_valid_points: null
+protocol: null          # detection: coco | oxford
+small_hand_area: null

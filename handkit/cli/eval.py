@@ -45,7 +45,10 @@ def evaluate(cfg: DictConfig) -> dict:
     trainer = build_trainer(run_cfg, enable_checkpointing=False)
     run = trainer.validate if cfg.split == "val" else trainer.test
     run(task, datamodule=datamodule, ckpt_path=str(ckpt))
-    summary = {"ckpt_path": str(ckpt.resolve()), "split": cfg.split}
+    summary = {"ckpt_path": str(ckpt.resolve()), "split": cfg.split,
+               "model": OmegaConf.to_container(run_cfg.model, resolve=True),
+               "data": OmegaConf.to_container(run_cfg.data, resolve=True),
+               "loss": OmegaConf.to_container(run_cfg.task.get("loss", {}), resolve=True)}
     record = run_record(run_cfg, datamodule, task, split_stage_metrics(trainer.callback_metrics), summary)
     write_metrics(cfg.paths.output_dir, record)
     return record
