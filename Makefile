@@ -6,7 +6,10 @@ STAMP := $(VENV)/.handkit-installed
 DEMO_RUNS ?= runs/demo_pose3d
 PYTEST_ARGS ?=
 
-.PHONY: install demo test test-slow bench clean-runs
+DET_RUNS ?= runs/demo_detection
+TELEOP_RUNS ?= runs/demo_teleop
+
+.PHONY: install demo demo-detection demo-teleop test test-slow bench clean-runs
 
 install: $(STAMP)
 
@@ -23,6 +26,30 @@ demo: install
 	$(BIN)/handkit-train -m experiment=pose3d_baseline,pose3d_cascade,pose3d_bone,pose3d_full preset=cpu \
 		hydra.sweep.dir=$(DEMO_RUNS)
 	$(BIN)/handkit-report ablation $(DEMO_RUNS) --out reports/
+
+# Synthetic scenes -> the detectors (+ DuHandLocNet two-class and without L_b) and the RGB-D fusion
+# sweep on the CPU preset -> reports/detection*.md, reports/fusion.md (about 40 minutes on 2 cores)
+demo-detection: install
+	rm -rf $(DET_RUNS)
+	$(BIN)/handkit-train -m experiment=det_centernet,det_handdetnet,det_duhandlocnet,det_duhandlocnet_sides,det_duhandlocnet_nobio \
+		preset=cpu hydra.sweep.dir=$(DET_RUNS)/detectors
+	$(BIN)/handkit-train -m experiment=det_fusion fusion=rgb,depth,fusion1,fusion2,fusion3 preset=cpu \
+		hydra.sweep.dir=$(DET_RUNS)/fusion
+	$(BIN)/handkit-report detection $(DET_RUNS)/detectors --out reports/
+	$(BIN)/handkit-report detection_sides $(DET_RUNS)/detectors --out reports/
+	$(BIN)/handkit-report fusion $(DET_RUNS)/fusion --out reports/
+
+# Scripted pilots through the mapping, IK and MuJoCo -> reports/teleop_b8.md (a few minutes);
+# add the closed loop with TELEOP_CKPT=runs/demo_pose3d/3_pose3d_full/checkpoints/last.ckpt
+demo-teleop: install
+	rm -rf $(TELEOP_RUNS)
+	$(BIN)/handkit-teleop scenario=circle hydra.run.dir=$(TELEOP_RUNS)/circle_T5
+	$(BIN)/handkit-teleop scenario=circle scenario.period_s=2.0 hydra.run.dir=$(TELEOP_RUNS)/circle_T2
+	$(BIN)/handkit-teleop scenario=box_carry hydra.run.dir=$(TELEOP_RUNS)/box_carry
+	$(BIN)/handkit-teleop scenario=cup_insertion hydra.run.dir=$(TELEOP_RUNS)/cup_insertion
+	if [ -n "$(TELEOP_CKPT)" ]; then $(BIN)/handkit-teleop scenario=circle pilot=closed_loop \
+		pilot.ckpt_path=$(TELEOP_CKPT) hydra.run.dir=$(TELEOP_RUNS)/circle_T5_closed_loop; fi
+	$(BIN)/handkit-report teleop $(TELEOP_RUNS) --out reports/
 
 test: install
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
