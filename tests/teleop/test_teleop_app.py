@@ -65,6 +65,13 @@ def test_box_carry_succeeds_and_fails_scored_on_dropout_and_swap(tmp_path):
     assert read_metrics(out)["metrics"]["task/success"] is False
 
 
+def test_cup_insertion_succeeds_and_fails_scored_on_dropout(tmp_path):
+    ok, _ = run(tmp_path, "ok", "scenario=cup_insertion")
+    assert ok["metrics"]["task/success"] is True and ok["metrics"]["task/time_to_success_s"] > 0
+    lost, _ = run(tmp_path, "lost", "scenario=cup_insertion", "pilot.dropouts=[{start_s: 2.0, end_s: 11.0}]")
+    assert lost["metrics"]["task/success"] is False and lost["metrics"]["counts/mapping_hand_missing"] > 0
+
+
 def test_recorded_stream_drives_the_robot_like_the_live_pilot(tmp_path):
     frames = move_pilot("figure8", MappingConfig(), duration_s=2.0, noise_mm=1.0, seed=4)
     path = write_records(tmp_path / "pilot.jsonl", frames, pilot="figure8")
