@@ -1,0 +1,82 @@
+"""``handkit-export``: write a detector with its max-pool peak decoding as ONNX.
+
+    handkit-export ckpt_path=runs/train/<run>/checkpoints/last.ckpt            # -> last.onnx beside it
+    handkit-export experiment=det_handdetnet preset=cpu --out handdetnet.onnx   # random weights
+The positional arguments are Hydra overrides of ``conf/train.yaml`` (composed with Hydra's compose
+API; the export options are flags). With ``ckpt_path=...`` the network is rebuilt from the run's
+saved ``config.yaml`` (in a folder above the checkpoint) and loaded with the checkpoint's
+``model.*`` weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import hydra
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
+from torch import nn
+
+from handkit.cli.common import CONF_DIR, register_resolvers
+from handkit.cli.eval import run_config_of
+from handkit.export import export_onnx
+
+register_resolvers()
+
+MODEL_PREFIX = "model."  # DetectionTask keeps the network as ``self.model``
+
+
+def model_from_checkpoint(ckpt_path: Path) -> nn.Module:
+    """The network of a training run: built from the run's ``config.yaml``, ``model.*`` weights loaded."""
+    if not ckpt_path.is_file():
+        raise FileNotFoundError(f"{ckpt_path}: checkpoint not found")
+    run_cfg = OmegaConf.load(run_config_of(ckpt_path))
+    model = hydra.utils.instantiate(run_cfg.model, _convert_="all")
+    state = torch.load(ckpt_path, map_location="cpu", weights_only=True).get("state_dict", {})
+    weights = {k[len(MODEL_PREFIX):]: v for k, v in state.items() if k.startswith(MODEL_PREFIX)}
+    if not weights:
+        raise KeyError(f"{ckpt_path}: state_dict has no {MODEL_PREFIX!r} weights "
+                       "(not a handkit task checkpoint)")
+    model.load_state_dict(weights)
+    return model
+
+
+def model_from_config(overrides: list[str]) -> nn.Module:
+    """A randomly initialised network from ``conf/train.yaml`` composed with Hydra ``overrides``."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        cfg = compose(config_name="train", overrides=overrides)
+    return hydra.utils.instantiate(cfg.model, _convert_="all")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="handkit-export", description=__doc__.splitlines()[0])
+    parser.add_argument("overrides", nargs="*",
+                        help="ckpt_path=PATH, or train-config overrides (experiment=... preset=...)")
+    parser.add_argument("--out", type=Path,
+                        help="ONNX file (default: the checkpoint's name with .onnx, or <model>.onnx)")
+    parser.add_argument("--input-size", type=int,
+                        help="square input side, a multiple of 32 (default: the model's input_size)")
+    parser.add_argument("--k", type=int, default=100, help="detections kept per image (default: 100)")
+    parser.add_argument("--opset", type=int, default=17, help="ONNX opset (default: 17)")
+    args = parser.parse_args(argv)
+    ckpt = [o.split("=", 1)[1] for o in args.overrides if o.startswith("ckpt_path=")]
+    if ckpt:
+        if len(args.overrides) > 1:
+            parser.error(f"ckpt_path= takes no other overrides (the run's config.yaml defines the model), "
+                         f"got {args.overrides}")
+        model = model_from_checkpoint(Path(ckpt[0]))
+        out = args.out or Path(ckpt[0]).with_suffix(".onnx")
+    else:
+        model = model_from_config(args.overrides)
+        out = args.out or Path(f"{type(model).__name__.lower()}.onnx")
+    path = export_onnx(model, out, args.input_size or model.input_size, args.k, args.opset)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
