@@ -126,10 +126,19 @@ def detection_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "
     return _finish(paths, runs, out_dir, "detection", labels)
 
 
+def _assigns_sides(rec: dict[str, Any]) -> bool:
+    """A run whose detector gives each hand a side: DuHandLocNet (body FK) or two classes left / right."""
+    summary = rec.get("summary", {})
+    return summary.get("model", {}).get("name") == "duhandlocnet" or summary.get("data", {}).get("classes") == "sides"
+
+
 def detection_sides_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "test") -> list[Path]:
-    """Paper A Table 2: AP@0.5 of left hands, right hands and side-agnostic hands per run, beside
-    DuHandLocNet's DualHands figures."""
-    runs = _detection_records(records, stage)
+    """Paper A Table 2: AP@0.5 of left hands, right hands and side-agnostic hands per run that assigns
+    sides (one-class detectors without a body network are left out), beside DuHandLocNet's DualHands
+    figures."""
+    runs = [r for r in _detection_records(records, stage) if _assigns_sides(r)]
+    if not runs:
+        raise ValueError("no run assigns sides (DuHandLocNet or data.classes=sides) among the given metrics files")
     labels = [_model_label(r) for r in runs]
     rows = [{"model": "DuHandLocNet", "source": "paper (DualHands)", "left AP50": DUALHANDS_AP50["left"],
              "right AP50": DUALHANDS_AP50["right"], "hand AP50": DUALHANDS_AP50["hand"]}]
@@ -141,7 +150,7 @@ def detection_sides_table(records: list[dict[str, Any]], out_dir: Path, stage: s
     df = pd.DataFrame(rows)
     notes = _notes(runs, stage, "paper A Table 2 (DuHandLocNet on DualHands)") + [
         "left / right AP: a detection counts for a side when its assigned side (body FK point within the gate, "
-        "else the class head) is that side; detectors without a side (one class, no body) have no per-side AP.",
+        "else the class head) is that side; detectors without a side (one class, no body) are not listed.",
     ]
     paths = write_table(df, out_dir, "detection_sides", "Left / right hand AP@0.5 (paper A Table 2)", notes)
     return _finish(paths, runs, out_dir, "detection_sides", labels)

@@ -69,6 +69,7 @@ class DetectionTask(L.LightningModule):
         self._evaluators: dict[str, DetectionEvaluator] = {}
         self._examples: list[np.ndarray] = []
         self.speed: dict[str, float] = {}  # filled after testing (measure_fps)
+        self.assigns_sides = False  # set by detect(): the detector gives each hand a side
         self._input_shape: tuple[int, ...] = (1, 3, 512, 512)
 
     def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -115,6 +116,7 @@ class DetectionTask(L.LightningModule):
         a two-class model, else -1."""
         out = self.model(images)
         dets = self.model.decode({k: v.float() for k, v in out.items()}, self.metric_args.get("top_k", 100))
+        self.assigns_sides = "sides" in dets or self.model.num_classes == 2
         if "sides" not in dets:
             dets["sides"] = dets["classes"] if self.model.num_classes == 2 else torch.full_like(dets["classes"], -1)
         if affine is not None:
@@ -164,6 +166,8 @@ class DetectionTask(L.LightningModule):
         if ev is None:
             return
         m = ev.compute()
+        if not self.assigns_sides:  # one class and no body network: no side, so no per-side AP
+            m = {k: v for k, v in m.items() if not k.startswith(("left_", "right_"))}
         self.log_dict({f"{stage}/{k}": float(v) for k, v in m.items() if isinstance(v, (int, float)) and np.isfinite(v)})
 
     def on_validation_epoch_end(self) -> None:
