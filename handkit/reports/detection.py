@@ -47,9 +47,14 @@ def _detection_records(records: list[dict[str, Any]], stage: str) -> list[dict[s
     return runs
 
 
+#: registered detector name -> the papers' row name
+MODEL_ROWS = {"centernet": "CenterNet", "handdetnet": "HandDetNet", "duhandlocnet": "DuHandLocNet"}
+
+
 def _model_label(rec: dict[str, Any]) -> str:
     exp = rec.get("experiment") or ""
-    base = DETECTOR_EXPERIMENTS.get(exp.removesuffix("_sides").removesuffix("_nobio"), exp)
+    name = rec.get("summary", {}).get("model", {}).get("name")
+    base = DETECTOR_EXPERIMENTS.get(exp.removesuffix("_sides").removesuffix("_nobio"), MODEL_ROWS.get(name, exp))
     if exp.endswith("_sides"):
         base += " (2 classes L/R)"
     if exp.endswith("_nobio"):
