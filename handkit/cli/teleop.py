@@ -270,6 +270,8 @@ def teleop(cfg: DictConfig) -> dict[str, Any]:
         "experiment": sc.name,
         "scenario": sc.name,
         "pilot": cfg.pilot.name,
+        "disturbance": {k: OmegaConf.to_container(cfg.pilot, resolve=True).get(k)
+                        for k in ("noise_mm", "jitter_s", "dropouts", "swaps")},
         "robot": robot.name,
         "mapping": json.loads(json.dumps(dataclasses.asdict(mapping))),  # tuples -> lists, as in the file
         "benchmark": bench,

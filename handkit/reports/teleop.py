@@ -31,6 +31,18 @@ LOG_FILE = "log.npz"
 GAIN_KEYS = ("kp", "ko", "kg")
 
 
+def _disturbance(d: Mapping[str, Any]) -> str:
+    """The pilot's injected disturbances in one cell: noise, jitter, dropouts, swaps ("" when none)."""
+    parts = []
+    if d.get("noise_mm"):
+        parts.append(f"noise {d['noise_mm']:g} mm")
+    if d.get("jitter_s"):
+        parts.append(f"jitter {1000 * d['jitter_s']:g} ms")
+    parts += [f"dropout {x.get('start_s', 0):g}-{x.get('end_s', 0):g} s" for x in d.get("dropouts") or []]
+    parts += [f"swap {a:g}-{b:g} s" for a, b in d.get("swaps") or []]
+    return ", ".join(parts)
+
+
 def _gain(value: Any) -> str:
     """A gain as text: a scalar, or a per-axis list (one number when all entries are equal)."""
     if isinstance(value, (list, tuple)):
@@ -110,6 +122,8 @@ def teleop_b8(records: list[dict[str, Any]], out_dir: Path, mix_benchmarks: bool
             "scenario": rec.get("scenario"),
             "pilot": rec.get("pilot"),
             "gains": _gains(rec.get("mapping", {})),
+            "disturbance": _disturbance(rec.get("disturbance") or {}),
+            "seed": rec.get("summary", {}).get("seed"),
             "track mean mm": m.get("track_mean_mm"),
             "track RMS mm": m.get("track_rms_mm"),
             "track max mm": m.get("track_max_mm"),
@@ -131,7 +145,7 @@ def teleop_b8(records: list[dict[str, Any]], out_dir: Path, mix_benchmarks: bool
             row["trajectory plot"] = png.name
             paths.append(png)
         rows.append(row)
-    df = pd.DataFrame(rows + _paper_rows()).astype({"clamps": "Int64"})
+    df = pd.DataFrame(rows + _paper_rows()).astype({"clamps": "Int64", "seed": "Int64"})
     notes = [
         (
             "ours: EE tracking error ||target - actual TCP|| after the warm-up, pooled over the arms; latency = "
