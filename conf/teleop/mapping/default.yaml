@@ -25,6 +25,8 @@ initial_pos:
 initial_quat:
   left: [1.0, 0.0, 0.0, 0.0]
   right: [1.0, 0.0, 0.0, 0.0]
+# Targets are clamped into these per-arm boxes (robot base frame, m): a generous volume in front of
+# the robot around each arm's side, not a measured reach envelope; narrow them for a real cell.
 workspace_min:
   left: [0.3, -0.2, -0.3]
   right: [0.3, -0.8, -0.3]
