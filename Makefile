@@ -47,6 +47,8 @@ demo-teleop: install
 	$(BIN)/handkit-teleop scenario=circle scenario.period_s=2.0 hydra.run.dir=$(TELEOP_RUNS)/circle_T2
 	$(BIN)/handkit-teleop scenario=box_carry hydra.run.dir=$(TELEOP_RUNS)/box_carry
 	$(BIN)/handkit-teleop scenario=cup_insertion hydra.run.dir=$(TELEOP_RUNS)/cup_insertion
+	$(BIN)/handkit-teleop scenario=box_carry "pilot.dropouts=[{start_s: 3, end_s: 12}]" hydra.run.dir=$(TELEOP_RUNS)/box_carry_dropout
+	$(BIN)/handkit-teleop scenario=box_carry "pilot.swaps=[[4.5, 6]]" hydra.run.dir=$(TELEOP_RUNS)/box_carry_swap
 	if [ -n "$(TELEOP_CKPT)" ]; then $(BIN)/handkit-teleop scenario=circle pilot=closed_loop \
 		pilot.ckpt_path=$(TELEOP_CKPT) hydra.run.dir=$(TELEOP_RUNS)/circle_T5_closed_loop; fi
 	$(BIN)/handkit-report teleop $(TELEOP_RUNS) --out reports/
