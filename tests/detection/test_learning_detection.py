@@ -1,8 +1,5 @@
 """Each detector learns on synthetic scenes: its test AP@0.5 rises well above the same network's
-untrained AP within a CPU budget (a reduced size of the same code, the CPU preset).
-
-CenterNet runs in the default suite; HandDetNet and DuHandLocNet add heads to the same code path
-and take longer, so they carry the ``slow`` marker (``make test-slow``)."""
+untrained AP within a CPU budget (a reduced size of the same code, the CPU preset)."""
 
 import hydra
 import pandas as pd
@@ -40,11 +37,7 @@ def _untrained_test_ap50(cfg) -> float:
     return split_stage_metrics(trainer.callback_metrics)["test"]["hand_ap50"]
 
 
-@pytest.mark.parametrize("experiment", [
-    "det_centernet",
-    pytest.param("det_handdetnet", marks=pytest.mark.slow),
-    pytest.param("det_duhandlocnet", marks=pytest.mark.slow),
-])
+@pytest.mark.parametrize("experiment", ["det_centernet", "det_handdetnet", "det_duhandlocnet"])
 def test_detector_ap50_rises_well_above_untrained(experiment, scenes, tmp_path):
     cfg = compose_config("train", _overrides(experiment, scenes), tmp_path / "untrained")
     before = _untrained_test_ap50(cfg)
