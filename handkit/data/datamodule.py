@@ -171,46 +171,28 @@ class Splits:
     test: str = "test"
 
 
-class Pose3DDataModule(L.LightningDataModule):
-    """3D hand pose from RGB crops (SPEC §4) over any unified-format dataset with kp3d."""
+class SplitDataModule(L.LightningDataModule):
+    """The shared part of the DataModules over one unified-format dataset: ``root`` (generated from
+    ``synth`` when it holds no dataset yet), one lazily built dataset per split (``splits`` renames
+    them), augmentation on the training split only, and the loaders.
 
-    def __init__(
-        self,
-        root: str,
-        batch_size: int = 8,
-        num_workers: int = 0,
-        input_size: int = 256,
-        heatmap_stride: int = 4,
-        sigma: float = 2.0,
-        crop_enlarge: float = 1.3,
-        root_joint: str = "middle_mcp",
-        scale_bone: str = "middle_mcp_pip",
-        augment: dict[str, float] | None = None,
-        splits: dict[str, str] | None = None,
-        cache_images: bool = False,
-        canonical_side: str | None = "right",
-        min_joints3d: int = NUM_HAND_JOINTS,
-        synth: dict[str, Any] | None = None,
-    ):
+    Subclasses set ``dataset_class`` (called as ``dataset_class(table, split_name, augment=...,
+    **item_args)``) and fill ``item_args``.
+    """
+
+    dataset_class: type[Dataset]
+
+    def __init__(self, root: str, batch_size: int, num_workers: int, augment: dict[str, float] | None,
+                 splits: dict[str, str] | None, synth: dict[str, Any] | None, item_args: dict[str, Any]):
         super().__init__()
         self.root = Path(root)
         self.batch_size = batch_size
         self.num_workers = num_workers
-        self.item_args = dict(
-            input_size=input_size,
-            heatmap_stride=heatmap_stride,
-            sigma=sigma,
-            crop_enlarge=crop_enlarge,
-            root_joint=root_joint,
-            scale_bone=scale_bone,
-            cache_images=cache_images,
-            canonical_side=canonical_side,
-            min_joints3d=min_joints3d,
-        )
+        self.item_args = item_args
         self.augment = AugmentConfig(**augment) if augment is not None else None  # None: no augmentation
         self.splits = Splits(**(splits or {}))
         self.synth = synth
-        self.datasets: dict[str, Pose3DDataset] = {}
+        self.datasets: dict[str, Dataset] = {}
         self._table: HandDataset | None = None
 
     def prepare_data(self) -> None:
@@ -221,25 +203,15 @@ class Pose3DDataModule(L.LightningDataModule):
         for name in STAGE_SPLITS[stage]:
             self._dataset(name)
 
-    def _dataset(self, name: str) -> Pose3DDataset:
+    def _dataset(self, name: str) -> Dataset:
         if name not in self.datasets:
             if self._table is None:
                 self._table = read_dataset(ensure_dataset(self.root, self.synth))
-            self.datasets[name] = Pose3DDataset(
+            self.datasets[name] = self.dataset_class(
                 self._table, getattr(self.splits, name), augment=self.augment if name == "train" else None,
                 **self.item_args,
             )
         return self.datasets[name]
-
-    def mean_pose(self) -> np.ndarray:
-        """(21, 3) mean normalised training pose: the "mean pose" reference predictor."""
-        tr = self._dataset("train")
-        a = self.item_args
-        kp3d = tr.kp3d.copy()
-        if tr.canonical_side:
-            kp3d[tr.sides == SIDES.index(SIDE_SWAP[tr.canonical_side]), :, 0] *= -1.0
-        normed, _, _ = normalize_root_relative(kp3d, ROOT_JOINTS[a["root_joint"]], REFERENCE_BONES[a["scale_bone"]])
-        return normed.mean(axis=0)
 
     def _loader(self, name: str, shuffle: bool) -> DataLoader:
         return DataLoader(
@@ -259,3 +231,43 @@ class Pose3DDataModule(L.LightningDataModule):
 
     def test_dataloader(self) -> DataLoader:
         return self._loader("test", shuffle=False)
+
+
+class Pose3DDataModule(SplitDataModule):
+    """3D hand pose from RGB crops (SPEC §4) over any unified-format dataset with kp3d."""
+
+    dataset_class = Pose3DDataset
+
+    def __init__(
+        self,
+        root: str,
+        batch_size: int = 8,
+        num_workers: int = 0,
+        input_size: int = 256,
+        heatmap_stride: int = 4,
+        sigma: float = 2.0,
+        crop_enlarge: float = 1.3,
+        root_joint: str = "middle_mcp",
+        scale_bone: str = "middle_mcp_pip",
+        augment: dict[str, float] | None = None,
+        splits: dict[str, str] | None = None,
+        cache_images: bool = False,
+        canonical_side: str | None = "right",
+        min_joints3d: int = NUM_HAND_JOINTS,
+        synth: dict[str, Any] | None = None,
+    ):
+        super().__init__(root, batch_size, num_workers, augment, splits, synth, item_args={
+            "input_size": input_size, "heatmap_stride": heatmap_stride, "sigma": sigma,
+            "crop_enlarge": crop_enlarge, "root_joint": root_joint, "scale_bone": scale_bone,
+            "cache_images": cache_images, "canonical_side": canonical_side, "min_joints3d": min_joints3d,
+        })
+
+    def mean_pose(self) -> np.ndarray:
+        """(21, 3) mean normalised training pose: the "mean pose" reference predictor."""
+        tr = self._dataset("train")
+        a = self.item_args
+        kp3d = tr.kp3d.copy()
+        if tr.canonical_side:
+            kp3d[tr.sides == SIDES.index(SIDE_SWAP[tr.canonical_side]), :, 0] *= -1.0
+        normed, _, _ = normalize_root_relative(kp3d, ROOT_JOINTS[a["root_joint"]], REFERENCE_BONES[a["scale_bone"]])
+        return normed.mean(axis=0)

@@ -29,19 +29,17 @@ Item / batch contract (``M = max_hands``; hand slots are padded; input px are pi
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import cv2
-import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
-from handkit.data.datamodule import STAGE_SPLITS, Splits, ensure_dataset, load_rgb
+from handkit.data.datamodule import SplitDataModule, load_rgb
 from handkit.data.depth import load_depth_mm
 from handkit.data.fusion import RGBDFusion
-from handkit.data.schema import HandDataset, column_array, read_dataset
+from handkit.data.schema import HandDataset, column_array
 from handkit.data.transforms import (
     AugmentConfig,
     build_photometric_pipeline,
@@ -248,7 +246,7 @@ class DetectionDataset(Dataset):
         }
 
 
-class DetectionDataModule(L.LightningDataModule):
+class DetectionDataModule(SplitDataModule):
     """Hand detection (SPEC §2) over any unified-format dataset with hand boxes, with the RGB-D
     fusion variant ``fusion`` (SPEC §3), depth working range [d_min, d_max] mm and invalid-depth
     policy ``invalid_depth``; ``classes`` "hand" (one class) or "sides" (left / right).
@@ -256,6 +254,8 @@ class DetectionDataModule(L.LightningDataModule):
     ``synth``: keyword arguments of :func:`handkit.data.synth.generate_dataset` used when ``root``
     holds no dataset yet (``kind`` defaults to "scenes").
     """
+
+    dataset_class = DetectionDataset
 
     def __init__(
         self,
@@ -273,65 +273,17 @@ class DetectionDataModule(L.LightningDataModule):
         splits: dict[str, str] | None = None,
         synth: dict[str, Any] | None = None,
     ):
-        super().__init__()
         if classes not in CLASS_SETUPS:
             raise ValueError(f"detection classes must be one of {CLASS_SETUPS}, got {classes!r}")
         if max_hands < 1 or input_size < 8:
             raise ValueError(f"need max_hands >= 1 and input_size >= 8, got {max_hands}, {input_size}")
-        self.root = Path(root)
-        self.batch_size = batch_size
-        self.num_workers = num_workers
-        self.item_args = {
-            "input_size": input_size,
-            "fusion": RGBDFusion(fusion, d_min, d_max, invalid_depth),
-            "classes": classes,
-            "max_hands": max_hands,
-        }
-        self.augment = AugmentConfig(**augment) if augment is not None else None  # None: no augmentation
-        self.splits = Splits(**(splits or {}))
-        self.synth = {"kind": "scenes", **synth} if synth else None  # scenes: bodies + two hands
-        self.datasets: dict[str, DetectionDataset] = {}
-        self._table: HandDataset | None = None
+        super().__init__(
+            root, batch_size, num_workers, augment, splits,
+            synth={"kind": "scenes", **synth} if synth else None,  # scenes: bodies + two hands
+            item_args={"input_size": input_size, "fusion": RGBDFusion(fusion, d_min, d_max, invalid_depth),
+                       "classes": classes, "max_hands": max_hands},
+        )
 
     @property
     def num_classes(self) -> int:
         return 1 if self.item_args["classes"] == "hand" else 2
-
-    def prepare_data(self) -> None:
-        ensure_dataset(self.root, self.synth)
-
-    def setup(self, stage: str | None = None) -> None:
-        """Build the datasets this stage needs (fit: train + val, validate: val, test: test)."""
-        for name in STAGE_SPLITS[stage]:
-            self._dataset(name)
-
-    def _dataset(self, name: str) -> DetectionDataset:
-        if name not in self.datasets:
-            if self._table is None:
-                self._table = read_dataset(ensure_dataset(self.root, self.synth))
-            self.datasets[name] = DetectionDataset(
-                self._table,
-                getattr(self.splits, name),
-                augment=self.augment if name == "train" else None,
-                **self.item_args,
-            )
-        return self.datasets[name]
-
-    def _loader(self, name: str, shuffle: bool) -> DataLoader:
-        return DataLoader(
-            self.datasets[name],
-            batch_size=self.batch_size,
-            shuffle=shuffle,
-            num_workers=self.num_workers,
-            drop_last=shuffle and len(self.datasets[name]) > self.batch_size,
-            persistent_workers=self.num_workers > 0,
-        )
-
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
-
-    def val_dataloader(self) -> DataLoader:
-        return self._loader("val", shuffle=False)
-
-    def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)
