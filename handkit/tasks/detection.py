@@ -13,28 +13,14 @@ import torch
 from torch import nn
 
 from handkit.data.codecs import body_heatmap_targets, encode_centernet_targets
-from handkit.data.transforms import IMAGENET_MEAN, IMAGENET_STD
+from handkit.data.transforms import IMAGENET_MEAN, IMAGENET_STD, warp_boxes
 from handkit.losses import detection_total_loss
 from handkit.metrics.detection import DetectionEvaluator
+from handkit.tasks.optim import adam_multistep
 from handkit.viz import draw_detections, grid
 
 #: test images drawn into ``detections_test.png`` (the detections-with-sides figure)
 NUM_EXAMPLES = 8
-
-
-def invert_affine(affine: torch.Tensor) -> torch.Tensor:
-    """(B, 2, 3) maps x -> A x + t; returns the (B, 2, 3) inverse."""
-    inv = torch.linalg.inv(affine[:, :, :2])
-    return torch.cat([inv, -(inv @ affine[:, :, 2:])], dim=2)
-
-
-def warp_boxes(affine: torch.Tensor, boxes: torch.Tensor) -> torch.Tensor:
-    """Boxes (B, K, 4) xyxy through per-image affines (B, 2, 3): the axis-aligned extent of the
-    warped corners (exact for the letterbox's scale + shift)."""
-    x0, y0, x1, y1 = boxes.unbind(-1)
-    corners = torch.stack([torch.stack(c, -1) for c in ((x0, y0), (x1, y0), (x0, y1), (x1, y1))], dim=2)  # (B, K, 4, 2)
-    warped = corners @ affine[:, None, :, :2].transpose(-1, -2) + affine[:, None, None, :, 2]
-    return torch.cat([warped.amin(2), warped.amax(2)], dim=-1)
 
 
 class DetectionTask(L.LightningModule):
@@ -110,19 +96,18 @@ class DetectionTask(L.LightningModule):
 
     # ----------------------------------------------------------------- evaluation
     @torch.no_grad()
-    def detect(self, images: torch.Tensor, affine: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Decoded top-k detections; boxes and centers in original px when ``affine`` (original ->
-        input) is given. ``sides`` (B, K): DuHandLocNet's body-assigned side, else the class for
-        a two-class model, else -1."""
-        out = self.model(images)
+    def detect(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Decoded top-k detections of ``images`` in input px (see :meth:`decode`)."""
+        return self.decode(self.model(images))
+
+    @torch.no_grad()
+    def decode(self, out: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Top-k detections of the network outputs ``out``, in input px. ``sides`` (B, K):
+        DuHandLocNet's body-assigned side, else the class for a two-class model, else -1."""
         dets = self.model.decode({k: v.float() for k, v in out.items()}, self.metric_args.get("top_k", 100))
         self.assigns_sides = "sides" in dets or self.model.num_classes == 2
         if "sides" not in dets:
             dets["sides"] = dets["classes"] if self.model.num_classes == 2 else torch.full_like(dets["classes"], -1)
-        if affine is not None:
-            inv = invert_affine(affine.float())
-            dets["boxes"] = warp_boxes(inv, dets["boxes"])
-            dets["centers"] = dets["centers"] @ inv[:, :, :2].transpose(1, 2) + inv[:, None, :, 2]
         return dets
 
     def _evaluator(self, stage: str) -> DetectionEvaluator:
@@ -133,21 +118,22 @@ class DetectionTask(L.LightningModule):
         return self._evaluators[stage]
 
     def _eval_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
-        _, terms = self._loss(batch)
+        out, terms = self._loss(batch)
         self.log(f"{stage}/loss", terms["loss"], batch_size=len(batch["image"]), prog_bar=stage == "val")
-        dets = {k: v.cpu().numpy() for k, v in self.detect(batch["image"], batch["affine"]).items()}
-        valid = batch["valid"].cpu().numpy()
+        dets = {k: v.cpu().numpy() for k, v in self.decode(out).items()}
+        valid, affine = batch["valid"].cpu().numpy(), batch["affine"].double().cpu().numpy()
         gt_boxes, gt_sides = batch["gt_boxes_orig"].cpu().numpy(), batch["sides"].cpu().numpy()
         ev = self._evaluator(stage)
-        for b in range(len(valid)):
-            ev.update(dets["boxes"][b], dets["scores"][b], dets["sides"][b], gt_boxes[b][valid[b]], gt_sides[b][valid[b]])
+        for b in range(len(valid)):  # detections back to original px (the inverse of the letterbox affine)
+            boxes = warp_boxes(cv2.invertAffineTransform(affine[b]), dets["boxes"][b])
+            ev.update(boxes, dets["scores"][b], dets["sides"][b], gt_boxes[b][valid[b]], gt_sides[b][valid[b]])
         self._input_shape = tuple(batch["image"].shape)
         if stage == "test" and len(self._examples) < NUM_EXAMPLES:
-            self._draw_examples(batch["image"][: NUM_EXAMPLES - len(self._examples)])
+            n = NUM_EXAMPLES - len(self._examples)
+            self._draw_examples(batch["image"][:n], {k: v[:n] for k, v in dets.items()})
 
-    def _draw_examples(self, images: torch.Tensor) -> None:
-        """Detections (input px) with side labels drawn on the network's input images."""
-        dets = {k: v.cpu().numpy() for k, v in self.detect(images).items()}
+    def _draw_examples(self, images: torch.Tensor, dets: dict[str, np.ndarray]) -> None:
+        """Detections ``dets`` (numpy, input px) with side labels drawn on the network's input images."""
         rgb = images.permute(0, 2, 3, 1).float().cpu().numpy() * IMAGENET_STD + IMAGENET_MEAN
         rgb = (rgb * 255).clip(0, 255).astype(np.uint8)
         for b in range(len(rgb)):
@@ -201,6 +187,4 @@ class DetectionTask(L.LightningModule):
         return {"fps_batch1": 1.0 / median, "ms_batch1": 1000.0 * median, "threads": float(torch.get_num_threads()),
                 "input_size": float(shape[-1])}
     def configure_optimizers(self) -> dict[str, Any]:
-        opt = torch.optim.Adam(self.parameters(), lr=self.optim_args["lr"], weight_decay=self.optim_args.get("weight_decay", 0.0))
-        sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(self.optim_args["milestones"]), gamma=self.optim_args["gamma"])
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": self.optim_args.get("interval", "epoch")}}
+        return adam_multistep(self.parameters(), self.optim_args)

@@ -12,6 +12,7 @@ from torch import nn
 from handkit.losses import pose3d_total_loss
 from handkit.metrics.pose3d import align_prediction, pose3d_metrics
 from handkit.skeleton import MIDDLE_MCP, REFERENCE_BONES, ROOT_JOINTS
+from handkit.tasks.optim import adam_multistep
 
 
 def score_pose3d(pred_norm: np.ndarray, gt_mm: np.ndarray, vis: np.ndarray, protocol: dict[str, Any]) -> dict:
@@ -123,6 +124,4 @@ class Pose3DTask(L.LightningModule):
         self._finish("test")
 
     def configure_optimizers(self) -> dict[str, Any]:
-        opt = torch.optim.Adam(self.parameters(), lr=self.optim_args["lr"], weight_decay=self.optim_args.get("weight_decay", 0.0))
-        sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(self.optim_args["milestones"]), gamma=self.optim_args["gamma"])
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": self.optim_args.get("interval", "epoch")}}
+        return adam_multistep(self.parameters(), self.optim_args)
