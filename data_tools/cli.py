@@ -13,8 +13,15 @@ from collections.abc import Sequence
 
 from rich.console import Console
 
+from handkit.outputs import exit_cleanly_on_sigterm
+
 #: Violations printed by ``validate`` before the rest are only counted.
 MAX_PRINTED_VIOLATIONS = 50
+
+
+def _add_force(p: argparse.ArgumentParser,
+               text: str = "replace --out even if it is a folder no handkit tool wrote (its contents are deleted)") -> None:
+    p.add_argument("--force", action="store_true", help=text)
 
 
 def _say(console: Console, text: str, style: str | None = None) -> None:
@@ -25,7 +32,7 @@ def _say(console: Console, text: str, style: str | None = None) -> None:
 def _validate(args: argparse.Namespace, console: Console) -> int:
     from handkit.data.validate import validate_dataset
 
-    violations = validate_dataset(args.dir, reproj_tol_px=args.tol, check_files=not args.no_files)
+    violations = validate_dataset(args.dir, reproj_tol_px=args.tol, check_files=not args.no_files, deep=args.deep)
     if not violations:
         _say(console, f"OK: {args.dir} is a valid handkit dataset")
         return 0
@@ -41,7 +48,9 @@ def _add_validate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("validate", help="check a dataset folder against the unified format")
     p.add_argument("dir", help="dataset folder (manifest.json + Parquet tables)")
     p.add_argument("--tol", type=float, default=1.0, help="kp2d vs K kp3d reprojection tolerance, px")
-    p.add_argument("--no-files", action="store_true", help="do not check that referenced files exist")
+    p.add_argument("--no-files", action="store_true", help="do not open the referenced files")
+    p.add_argument("--deep", action="store_true",
+                   help="decode every referenced image fully (default: headers only: size, channels, bit depth)")
     p.set_defaults(func=_validate)
 
 
@@ -67,8 +76,8 @@ def _preview(args: argparse.Namespace, console: Console) -> int:
     from data_tools.preview import write_preview
 
     width, height = write_preview(
-        args.dir, args.out, n=args.n, cols=args.cols, split=args.split, seed=args.seed, size=args.size,
-        depth=args.depth,
+        args.dir, args.out, force=args.force, n=args.n, cols=args.cols, split=args.split, seed=args.seed,
+        size=args.size, depth=args.depth,
     )
     _say(console, f"wrote {args.out} ({width}x{height})")
     return 0
@@ -84,6 +93,7 @@ def _add_preview(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="sample selection seed")
     p.add_argument("--size", type=int, default=256, help="tile size, px")
     p.add_argument("--depth", action="store_true", help="show the colourised depth beside each image")
+    _add_force(p, "overwrite --out even if no handkit tool wrote it")
     p.set_defaults(func=_preview)
 
 
@@ -95,7 +105,8 @@ def _synth(args: argparse.Namespace, console: Console) -> int:
             raise
         _say(console, "handkit.data.synth is not available in this installation", "red")
         return 1
-    generate_dataset(args.out, args.n, seed=args.seed, kind=args.kind, image_size=args.size, max_tilt_deg=args.max_tilt)
+    generate_dataset(args.out, args.n, seed=args.seed, kind=args.kind, image_size=args.size,
+                     max_tilt_deg=args.max_tilt, force=args.force)
     _say(console, f"wrote {args.n} synthetic {args.kind} samples to {args.out}")
     return 0
 
@@ -108,6 +119,7 @@ def _add_synth(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--kind", choices=("crops", "scenes"), default="crops", help="hand crops or full scenes")
     p.add_argument("--size", type=int, default=256, help="image size, px")
     p.add_argument("--max-tilt", type=float, default=None, help="crops: limit views to palm/back within this tilt, deg (default: any rotation)")
+    _add_force(p)
     p.set_defaults(func=_synth)
 
 
@@ -132,7 +144,7 @@ def _convert(args: argparse.Namespace, console: Console) -> int:
 
     summary = run_conversion(
         create_converter(args.name, **_parse_options(args.option)), args.src, args.out, splits=args.split, on_error=args.on_error,
-        shard_size=args.shard_size,
+        shard_size=args.shard_size, force=args.force, allow_empty=args.allow_empty,
     )
     _say(console, str(summary))
     if summary.skipped:
@@ -150,7 +162,9 @@ def _add_convert(sub: argparse._SubParsersAction) -> None:
     from data_tools.convert import CONVERTERS
 
     p = sub.add_parser("convert", help="convert a raw dataset into the unified format (resumable)")
-    p.add_argument("name", choices=sorted(CONVERTERS), help="dataset converter")
+    p.add_argument("name", choices=sorted(CONVERTERS),
+                   help="dataset converter (rhd unpickles the published annotation pickles with a restricted "
+                   "unpickler that refuses any class or function)")
     p.add_argument("--src", required=True, help="raw dataset root, as published")
     p.add_argument("--out", required=True, help="output dataset folder")
     p.add_argument("--split", action="append", default=None, help="split(s) to convert (default: all)")
@@ -158,13 +172,15 @@ def _add_convert(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--shard-size", type=int, default=1000, help="records per resumable shard")
     p.add_argument("--option", action="append", default=None, metavar="KEY=VALUE",
                    help="converter option (repeatable), e.g. egohands split_rule=random, rhd hands=dominant")
+    p.add_argument("--allow-empty", action="store_true", help="accept a conversion that writes no record")
+    _add_force(p)
     p.set_defaults(func=_convert)
 
 
 def _export_coco(args: argparse.Namespace, console: Console) -> int:
     from data_tools.coco import export_coco
 
-    counts = export_coco(args.dir, args.out, side_mode=args.side_as)
+    counts = export_coco(args.dir, args.out, side_mode=args.side_as, force=args.force)
     _say(console, f"wrote {args.out}: {counts['images']} images, {counts['annotations']} hands")
     return 0
 
@@ -175,13 +191,14 @@ def _add_export_coco(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output .json")
     p.add_argument("--side-as", choices=("category", "attribute"), default="category",
                    help="hand side as the COCO category (left/right/unknown) or as an attribute of 'hand'")
+    _add_force(p, "overwrite --out even if no handkit tool wrote it")
     p.set_defaults(func=_export_coco)
 
 
 def _import_coco(args: argparse.Namespace, console: Console) -> int:
     from data_tools.coco import import_coco
 
-    counts = import_coco(args.json, args.out, image_root=args.image_root)
+    counts = import_coco(args.json, args.out, image_root=args.image_root, force=args.force)
     _say(console, f"wrote {args.out}: {counts['samples']} samples, {counts['instances']} hands")
     return 0
 
@@ -191,6 +208,7 @@ def _add_import_coco(sub: argparse._SubParsersAction) -> None:
     p.add_argument("json", help="COCO .json (e.g. from export-coco, edited in a labelling tool)")
     p.add_argument("--out", required=True, help="output dataset folder")
     p.add_argument("--image-root", default=None, help="folder the file_name paths are relative to")
+    _add_force(p)
     p.set_defaults(func=_import_coco)
 
 
@@ -207,12 +225,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``handkit-data``; returns the exit code."""
+    exit_cleanly_on_sigterm()
     args = build_parser().parse_args(argv)
     console = Console()
     try:
         return args.func(args, console)
-    except (FileNotFoundError, KeyError, ValueError) as e:
+    except (OSError, KeyError, ValueError) as e:  # OutputError and ConversionError are ValueErrors
         _say(console, f"error: {e}", "red")
+        for note in getattr(e, "__notes__", []):
+            _say(console, note, "yellow")
         return 2
 
 

@@ -13,8 +13,26 @@ import pyarrow.compute as pc
 from handkit import viz
 from handkit.data.depth import load_depth_mm
 from handkit.data.schema import HandDataset, read_dataset
+from handkit.outputs import atomic_output_file
 
 MISSING_COLOR = (60, 60, 60)
+#: image formats a preview can be written as (OpenCV picks the encoder from the extension)
+PREVIEW_EXTENSIONS = (".png", ".jpg", ".jpeg", ".webp", ".bmp", ".tif", ".tiff")
+#: largest preview grid: samples drawn, tile side in px
+MAX_PREVIEW_SAMPLES = 1024
+MAX_TILE_SIZE = 2048
+
+
+def check_preview_settings(out: Path, n: int, cols: int, size: int) -> None:
+    """ValueError naming the option when a preview setting is out of range or the format unknown."""
+    if out.suffix.lower() not in PREVIEW_EXTENSIONS:
+        raise ValueError(f"{out}: unknown image extension {out.suffix!r}; use one of {', '.join(PREVIEW_EXTENSIONS)}")
+    if not 1 <= n <= MAX_PREVIEW_SAMPLES:
+        raise ValueError(f"--n must be in [1, {MAX_PREVIEW_SAMPLES}], got {n}")
+    if cols < 1:
+        raise ValueError(f"--cols must be >= 1, got {cols}")
+    if not 16 <= size <= MAX_TILE_SIZE:
+        raise ValueError(f"--size must be in [16, {MAX_TILE_SIZE}] px, got {size}")
 
 
 def _placeholder(width: int, height: int, text: str) -> np.ndarray:
@@ -92,11 +110,14 @@ def render_preview(
     return viz.grid(tiles, min(cols, len(tiles)))
 
 
-def write_preview(root: str | os.PathLike, out: str | os.PathLike, **kwargs) -> tuple[int, int]:
-    """Render :func:`render_preview` to the image file ``out``; returns its (width, height)."""
-    img = render_preview(root, **kwargs)
+def write_preview(root: str | os.PathLike, out: str | os.PathLike, force: bool = False, **kwargs) -> tuple[int, int]:
+    """Render :func:`render_preview` to the image file ``out`` (through the output guard: never inside
+    the dataset, never over a file no handkit tool wrote unless ``force``); returns its (width, height)."""
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out), img):
-        raise OSError(f"could not write {out}")
+    check_preview_settings(out, kwargs.get("n", 16), kwargs.get("cols", 4), kwargs.get("size", 256))
+    ds_root = Path(root)
+    img = render_preview(root, **kwargs)
+    with atomic_output_file(out, "handkit-data preview", inputs=[ds_root], force=force) as tmp:
+        if not cv2.imwrite(str(tmp), img):
+            raise OSError(f"{out}: OpenCV could not encode the preview as {out.suffix}")
     return img.shape[1], img.shape[0]

@@ -3,9 +3,8 @@ ONNX export (SPEC §2 decoding, done inside the graph)."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 import warnings
+from collections.abc import Iterable
 from pathlib import Path
 
 import onnx
@@ -13,6 +12,7 @@ import torch
 from torch import nn
 
 from handkit.models.duhandlocnet import DuHandLocNet
+from handkit.outputs import atomic_output_file
 
 #: Outputs of every exported detector; DuHandLocNet adds :data:`BODY_OUTPUTS`.
 DETECTION_OUTPUTS: tuple[str, ...] = ("boxes", "scores", "classes")
@@ -45,7 +45,8 @@ class DetectorWithDecoding(nn.Module):
 
 
 def export_onnx(
-    model: nn.Module, path: str | Path, input_size: int | tuple[int, int], k: int = 100, opset: int = 17
+    model: nn.Module, path: str | Path, input_size: int | tuple[int, int], k: int = 100, opset: int = 17,
+    inputs: Iterable[str | Path] = (), force: bool = False,
 ) -> Path:
     """Write ``model`` (a detector) with its decoding as an ONNX graph at ``path``.
 
@@ -54,39 +55,36 @@ def export_onnx(
     exporter (``dynamo=False``: under a second; the torch.export-based one takes ~5 s), written to
     a temporary file beside ``path``, checked with ``onnx.checker`` and renamed into place.
     Metadata records the input size, k, the output names and the expected normalisation.
+    ``path`` follows :mod:`handkit.outputs`: it may overwrite only a file a handkit tool wrote
+    (``force``: any file) and is never one of ``inputs`` (the checkpoint) or inside them.
     Returns ``path``.
     """
     height, width = (input_size, input_size) if isinstance(input_size, int) else tuple(input_size)
     if height < 32 or width < 32 or height % 32 or width % 32:
         raise ValueError(f"export_onnx: input_size must be multiples of 32 (>= 32), got {input_size}")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     was_training = model.training
     wrapper = DetectorWithDecoding(model, k).eval()  # the exporter restores this mode on every submodule
     dummy = torch.zeros(1, 3, height, width, device=next(model.parameters()).device)
-    fd, tmp = tempfile.mkstemp(suffix=".onnx.tmp", dir=path.parent)
-    os.close(fd)
     try:
-        with torch.no_grad(), warnings.catch_warnings():
+        with atomic_output_file(path, "handkit-export", inputs=inputs, force=force) as tmp, torch.no_grad(), \
+                warnings.catch_warnings():
             # the shape checks and min(k, cells) are Python values: fixed for the static H, W
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
             # the TorchScript-based exporter is chosen on purpose (fast, matches PyTorch to 1e-5)
             warnings.filterwarnings("ignore", "You are using the legacy TorchScript-based ONNX export")
             torch.onnx.export(
-                wrapper, (dummy,), tmp, input_names=[INPUT_NAME], output_names=list(wrapper.output_names),
+                wrapper, (dummy,), str(tmp), input_names=[INPUT_NAME], output_names=list(wrapper.output_names),
                 dynamic_axes={name: {0: "batch"} for name in (INPUT_NAME, *wrapper.output_names)},
                 opset_version=opset, dynamo=False,
             )
-        graph = onnx.load(tmp)
-        meta = {"input_size": f"{height}x{width}", "k": str(k), "outputs": ",".join(wrapper.output_names),
-                "detector": type(model).__name__, "normalisation": "ImageNet mean/std on RGB in [0, 1]"}
-        for key, value in meta.items():
-            graph.metadata_props.add(key=key, value=value)
-        onnx.save(graph, tmp)
-        onnx.checker.check_model(tmp, full_check=True)
-        os.replace(tmp, path)
+            graph = onnx.load(tmp)
+            meta = {"input_size": f"{height}x{width}", "k": str(k), "outputs": ",".join(wrapper.output_names),
+                    "detector": type(model).__name__, "normalisation": "ImageNet mean/std on RGB in [0, 1]"}
+            for key, value in meta.items():
+                graph.metadata_props.add(key=key, value=value)
+            onnx.save(graph, tmp)
+            onnx.checker.check_model(tmp, full_check=True)
     finally:
         model.train(was_training)
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return path

@@ -3,9 +3,13 @@
 A converter lists its dataset's records cheaply (:meth:`Converter.items`, a deterministic order) and
 converts one record at a time (:meth:`Converter.convert`) into unified-format rows. The runner
 converts in shards of ``shard_size`` records into ``.<out>.partial/`` beside the output; a killed
-run resumes from the shards already written; the finished folder is validated and renamed onto
-``out`` in one step. A bad record raises :class:`ConversionError`; with ``on_error="skip"`` it is
-listed in ``errors.csv`` instead.
+run resumes from the shards already written (the partial folder is kept on purpose, and the
+failure message says so); the finished folder is renamed onto ``out`` in one step. A bad record
+raises :class:`ConversionError`; with ``on_error="skip"`` it is listed in ``errors.csv`` instead.
+A conversion that writes no record is an error unless ``allow_empty``.
+
+``out`` follows the output rules of :mod:`handkit.outputs`: absent, empty or an earlier handkit
+output (``force`` replaces any other folder), and never the source, inside it, or around it.
 """
 
 from __future__ import annotations
@@ -28,9 +32,13 @@ from PIL import Image
 from rich.progress import track
 
 from handkit.data import schema
+from handkit.outputs import check_output_dir
 
 ERRORS_FILE = "errors.csv"
 ERROR_FIELDS = ("file", "record", "field", "message")
+STATE_FILE = "state.json"
+#: largest accepted ``shard_size`` (records held in memory at once)
+MAX_SHARD_SIZE = 1_000_000
 
 
 class ConversionError(ValueError):
@@ -161,6 +169,15 @@ def _write_shard(folder: Path, k: int, records: list[Record], errors: list[Conve
     tmp = folder / f".{k:05d}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
+    try:
+        _fill_shard(tmp, records, errors)
+        tmp.rename(folder / f"{k:05d}")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def _fill_shard(tmp: Path, records: list[Record], errors: list[ConversionError]) -> None:
     pq.write_table(schema.table_from_records("samples", [r.sample for r in records]), tmp / "samples.parquet")
     pq.write_table(
         schema.table_from_records("instances", [i for r in records for i in r.instances]), tmp / "instances.parquet"
@@ -170,7 +187,6 @@ def _write_shard(folder: Path, k: int, records: list[Record], errors: list[Conve
         w = csv.writer(f)
         w.writerow(ERROR_FIELDS)
         w.writerows((e.file, e.record, e.field, e.message) for e in errors)
-    tmp.rename(folder / f"{k:05d}")
 
 
 def run_conversion(
@@ -181,13 +197,18 @@ def run_conversion(
     on_error: str = "fail",
     shard_size: int = 1000,
     progress: bool = True,
+    force: bool = False,
+    allow_empty: bool = False,
 ) -> Summary:
     """Convert ``src`` into the unified dataset folder ``out`` (see the module docstring)."""
     if on_error not in ("fail", "skip"):
         raise ValueError(f"on_error must be 'fail' or 'skip', got {on_error!r}")
-    src, out = Path(src).resolve(), Path(out).resolve()
+    if isinstance(shard_size, bool) or not isinstance(shard_size, int) or not 1 <= shard_size <= MAX_SHARD_SIZE:
+        raise ValueError(f"shard_size must be an integer in [1, {MAX_SHARD_SIZE}], got {shard_size!r}")
+    src = Path(src).resolve()
     if not src.is_dir():
         raise FileNotFoundError(f"{src}: source folder not found")
+    out = check_output_dir(out, inputs=[src], force=force)
     splits = list(splits or conv.available_splits(src))
     unknown = set(splits) - set(conv.splits)
     if unknown:
@@ -198,32 +219,47 @@ def run_conversion(
         old = json.loads((out / "manifest.json").read_text())
         if old.get("conversion") == state:
             return Summary(sum(old["splits"].values()), int(old.get("skipped", 0)), {}, out, up_to_date=True)
-    partial = out.with_name(f".{out.name}.partial")
+    partial = _open_partial(out, state)
     shards = partial / "shards"
-    if partial.exists():
-        try:
-            same = json.loads((partial / "state.json").read_text()) == state
-        except (OSError, json.JSONDecodeError):
-            same = False
-        if not same:
-            shutil.rmtree(partial)
-    shards.mkdir(parents=True, exist_ok=True)
-    (partial / "state.json").write_text(json.dumps(state, indent=2, sort_keys=True))
-
     n_shards = (len(items) + shard_size - 1) // shard_size
     todo = [k for k in range(n_shards) if not (shards / f"{k:05d}").is_dir()]
     with_bar = track(todo, description=f"{conv.name} ({len(items)} records)", disable=not progress)
-    for k in with_bar:
-        records, errors = [], []
-        for item in items[k * shard_size : (k + 1) * shard_size]:
-            try:
-                records.append(conv.convert(src, item))
-            except ConversionError as e:
-                if on_error == "fail":
-                    raise
-                errors.append(e)
-        _write_shard(shards, k, records, errors)
-    return _finish(conv, src, out, partial, n_shards, state)
+    try:
+        for k in with_bar:
+            records, errors = [], []
+            for item in items[k * shard_size : (k + 1) * shard_size]:
+                try:
+                    records.append(conv.convert(src, item))
+                except ConversionError as e:
+                    if on_error == "fail":
+                        raise
+                    errors.append(e)
+            _write_shard(shards, k, records, errors)
+    except BaseException as e:
+        done = sum((shards / f"{k:05d}").is_dir() for k in range(n_shards))
+        e.add_note(f"{done} of {n_shards} shards are kept in {partial}; rerun the same command to resume "
+                   "(or delete that folder to start over)")
+        raise
+    return _finish(conv, src, out, partial, n_shards, state, force, allow_empty)
+
+
+def _open_partial(out: Path, state: dict[str, Any]) -> Path:
+    """The resume folder ``.<out>.partial`` for ``state``: reused when its state matches, restarted
+    when it is an older conversion's, refused when it is not a conversion's at all."""
+    partial = out.with_name(f".{out.name}.partial")
+    if partial.exists():
+        try:
+            same = json.loads((partial / STATE_FILE).read_text()) == state
+        except (OSError, ValueError):
+            if any(partial.iterdir()) and not (partial / STATE_FILE).is_file():
+                raise ValueError(f"{partial}: exists but holds no {STATE_FILE}, so it is not a handkit "
+                                 "conversion's resume folder; move it away") from None
+            same = False
+        if not same:
+            shutil.rmtree(partial)
+    (partial / "shards").mkdir(parents=True, exist_ok=True)
+    (partial / STATE_FILE).write_text(json.dumps(state, indent=2, sort_keys=True))
+    return partial
 
 
 def _read_errors(path: Path) -> list[dict[str, str]]:
@@ -231,7 +267,8 @@ def _read_errors(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def _finish(conv: Converter, src: Path, out: Path, partial: Path, n_shards: int, state: dict) -> Summary:
+def _finish(conv: Converter, src: Path, out: Path, partial: Path, n_shards: int, state: dict, force: bool,
+            allow_empty: bool) -> Summary:
     shards = partial / "shards"
     parts = [shards / f"{k:05d}" for k in range(n_shards)]
     tables = {
@@ -245,6 +282,12 @@ def _finish(conv: Converter, src: Path, out: Path, partial: Path, n_shards: int,
     for row in errors:
         reasons[row["field"]] = reasons.get(row["field"], 0) + 1
     samples = tables["samples"]
+    if samples.num_rows == 0 and not allow_empty:
+        first = "; ".join(f"{r['file']}: record {r['record']}: {r['field']}: {r['message']}" for r in errors[:3])
+        shutil.rmtree(partial, ignore_errors=True)
+        raise ValueError(f"{conv.name}: the conversion of {src} wrote no record ({state['items']} listed, "
+                         f"{len(errors)} skipped{': ' + first if first else ''}); check --src and --split, "
+                         "or pass --allow-empty")
     manifest = schema.make_manifest(
         conv.dataset,
         samples,
@@ -257,7 +300,7 @@ def _finish(conv: Converter, src: Path, out: Path, partial: Path, n_shards: int,
         **conv.manifest_extra(src),
     )
     bodies = tables["bodies"] if tables["bodies"].num_rows else None
-    with schema.atomic_dataset_dir(out) as tmp:
+    with schema.atomic_dataset_dir(out, f"handkit-data convert {conv.name}", inputs=[src], force=force) as tmp:
         schema.write_tables(tmp, manifest, samples, tables["instances"], bodies)
         with open(tmp / ERRORS_FILE, "w", newline="") as f:
             w = csv.DictWriter(f, ERROR_FIELDS)

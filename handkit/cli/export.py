@@ -11,6 +11,7 @@ saved ``config.yaml`` (in a folder above the checkpoint) and loaded with the che
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import hydra
@@ -23,6 +24,7 @@ from torch import nn
 from handkit.cli.common import CONF_DIR, register_resolvers
 from handkit.cli.eval import run_config_of
 from handkit.export import export_onnx
+from handkit.outputs import OutputError, exit_cleanly_on_sigterm
 
 register_resolvers()
 
@@ -62,8 +64,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="square input side, a multiple of 32 (default: the model's input_size)")
     parser.add_argument("--k", type=int, default=100, help="detections kept per image (default: 100)")
     parser.add_argument("--opset", type=int, default=17, help="ONNX opset (default: 17)")
+    parser.add_argument("--force", action="store_true", help="overwrite --out even if no handkit tool wrote it")
+    exit_cleanly_on_sigterm()
     args = parser.parse_args(argv)
     ckpt = [o.split("=", 1)[1] for o in args.overrides if o.startswith("ckpt_path=")]
+    if args.k < 1:
+        parser.error(f"--k must be >= 1, got {args.k}")
     if ckpt:
         if len(args.overrides) > 1:
             parser.error(f"ckpt_path= takes no other overrides (the run's config.yaml defines the model), "
@@ -73,7 +79,12 @@ def main(argv: list[str] | None = None) -> int:
     else:
         model = model_from_config(args.overrides)
         out = args.out or Path(f"{type(model).__name__.lower()}.onnx")
-    path = export_onnx(model, out, args.input_size or model.input_size, args.k, args.opset)
+    try:
+        path = export_onnx(model, out, args.input_size or model.input_size, args.k, args.opset,
+                           inputs=ckpt, force=args.force)
+    except OutputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(f"wrote {path}")
     return 0
 

@@ -15,6 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, run_record, setup_run
 from handkit.metrics.record import split_stage_metrics, write_metrics
+from handkit.outputs import exit_cleanly_on_sigterm
 
 register_resolvers()
 
@@ -52,6 +53,7 @@ def train(cfg: DictConfig) -> dict:
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="train")
 def main(cfg: DictConfig) -> None:
+    exit_cleanly_on_sigterm()
     train(cfg)
 
 

@@ -1,13 +1,16 @@
 """LightningDataModules over the unified format, one per task.
 
-A DataModule points at a dataset folder (``root``). When the folder is missing and ``synth`` is
-given, ``prepare_data`` generates the synthetic default data there first, so every experiment
-runs on a fresh machine with no download.
+A DataModule points at a dataset folder (``root``). Only the synthetic data configs
+(``conf/data/synth_*.yaml``) carry a ``synth`` block: when their folder is absent (or empty),
+``prepare_data`` generates the synthetic default data there first and says so, so every experiment
+runs on a fresh machine with no download. A folder dataset (``synth: null``) that is missing is an
+error naming the path; a folder that exists but is not a dataset is never touched.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -38,15 +41,28 @@ def load_rgb(path: Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-def ensure_dataset(root: str | Path, synth: dict[str, Any] | None) -> Path:
-    """Return ``root``; generate synthetic data there first if it is missing and ``synth`` is set."""
-    root = Path(root)
-    if not (root / "manifest.json").is_file():
-        if not synth:
-            raise FileNotFoundError(f"{root}: no dataset here (manifest.json missing) and no synth config to generate one")
-        from handkit.data.synth import generate_dataset
+log = logging.getLogger(__name__)
 
-        generate_dataset(root, **synth)
+
+def ensure_dataset(root: str | Path, synth: dict[str, Any] | None) -> Path:
+    """Return ``root`` if it holds a dataset. Else, with ``synth`` (a synthetic data config), generate
+    one there when the folder is absent or empty; anything else is an error naming the path."""
+    root = Path(root)
+    if (root / "manifest.json").is_file():
+        return root
+    if not synth:
+        what = "the folder exists but" if root.exists() else "no such folder, so it"
+        raise FileNotFoundError(f"data.root={root}: not a handkit dataset ({what} holds no manifest.json); point "
+                                "data.root at a dataset folder (handkit-data convert / synth write one)")
+    if root.exists() and (not root.is_dir() or any(root.iterdir())):
+        raise FileExistsError(f"data.root={root}: exists but is not a handkit dataset (no manifest.json); synthetic "
+                              "data is generated only into an absent or empty folder, so nothing was written; "
+                              "move it away or set data.root elsewhere")
+    from handkit.data.synth import generate_dataset
+
+    log.warning("data.root=%s does not exist yet: generating %s synthetic %s there (data.synth: %s)",
+                root, synth.get("n"), synth.get("kind", "crops"), synth)
+    generate_dataset(root, **synth)
     return root
 
 

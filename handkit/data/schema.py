@@ -16,8 +16,14 @@ stored flat, row-major, in fixed-size list columns; :data:`COLUMNS` records each
 Keypoint states: 0 not annotated, 1 annotated & occluded, 2 annotated & visible,
 3 annotated, visibility unknown.
 
-Writing is atomic: :func:`atomic_dataset_dir` yields a temporary sibling folder that is renamed
-onto the target only when the block succeeds.
+Writing is atomic: :func:`atomic_dataset_dir` (the output guard of :mod:`handkit.outputs`) yields a
+temporary sibling folder renamed onto the target only when the block succeeds, and only onto an
+absent, empty or handkit-written folder that is none of the writer's inputs.
+
+Paths in the tables stay inside the image root: an absolute ``image_path`` or one that climbs out
+with ``..`` is refused (:func:`path_under`). ``image_root`` is relative to DIR and stays inside it,
+unless it is absolute, which is how a manifest declares an external root (converted datasets
+reference the raw download there).
 """
 
 from __future__ import annotations
@@ -26,9 +32,7 @@ import contextlib
 import dataclasses
 import json
 import os
-import shutil
-import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +41,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from handkit.outputs import atomic_output_dir
 from handkit.skeleton import NUM_HAND_JOINTS
 
 FORMAT_VERSION = "1.0"
@@ -209,23 +214,12 @@ def table_from_columns(table: str, num_rows: int, columns: dict[str, Any]) -> pa
 
 
 @contextlib.contextmanager
-def atomic_dataset_dir(out: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary folder beside ``out``; on success it replaces ``out`` in one rename."""
-    out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    try:
+def atomic_dataset_dir(out: str | os.PathLike, tool: str = "handkit", inputs: Iterable[str | os.PathLike] = (),
+                       force: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder beside ``out`` that replaces it in one rename when the block succeeds
+    (:func:`handkit.outputs.atomic_output_dir`: ``out`` must be absent, empty or a handkit output)."""
+    with atomic_output_dir(out, tool, inputs, force) as tmp:
         yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = None
-    if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
-        out.rename(old)
-    tmp.rename(out)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def make_manifest(dataset: str, samples: pa.Table, image_root: str = ".", **extra: Any) -> dict[str, Any]:
@@ -270,15 +264,33 @@ class HandDataset:
 
     @property
     def image_root(self) -> Path:
-        return (self.root / self.manifest.get("image_root", ".")).resolve()
+        """The folder image paths are relative to: absolute in the manifest (an external root), or
+        relative to the dataset folder and inside it."""
+        declared = self.manifest.get("image_root", ".")
+        if not isinstance(declared, str):
+            raise ValueError(f"{self.root / 'manifest.json'}: field 'image_root' must be a string, got {declared!r}")
+        if Path(declared).is_absolute():
+            return Path(os.path.normpath(declared))
+        return path_under(self.root.resolve(), declared, f"{self.root / 'manifest.json'}: field 'image_root'")
 
     def resolve(self, relpath: str) -> Path:
-        return self.image_root / relpath
+        """``image_root / relpath``; ValueError when ``relpath`` is absolute or climbs out of the image root."""
+        return path_under(self.image_root, relpath, f"{self.root}: image path")
+
 
     def array(self, table: str, name: str, fill: float = np.nan) -> np.ndarray:
         """Fixed-shape column -> (rows, *shape) numpy array; null rows are filled with ``fill``."""
         return column_array(getattr(self, table), table, name, fill)
 
+
+def path_under(base: Path, relpath: str, what: str) -> Path:
+    """``base / relpath`` normalised; ValueError naming ``what`` when the result is not inside ``base``
+    (an absolute path, or ``..`` climbing out). Symlinks inside ``base`` are followed as usual."""
+    base = Path(os.path.normpath(base))
+    joined = Path(os.path.normpath(base / relpath))
+    if joined != base and base not in joined.parents:
+        raise ValueError(f"{what} {relpath!r} leaves {base} (absolute or '..' paths are refused)")
+    return joined
 
 def column_array(tab: pa.Table, table: str, name: str, fill: float = np.nan) -> np.ndarray:
     col = column(table, name)

@@ -16,6 +16,7 @@ from torch import nn
 
 from handkit.cli.export import main as export_main
 from handkit.export import DetectorWithDecoding, export_onnx
+from handkit.outputs import LEDGER, OutputError
 from handkit.models import create_model, list_models
 
 DETECTORS = {"centernet": 1, "handdetnet": 1, "duhandlocnet": 2}  # name -> num_classes tested
@@ -79,8 +80,8 @@ def exported(tmp_path_factory) -> dict[str, tuple[nn.Module, Path]]:
     folder = tmp_path_factory.mktemp("onnx")
     models = {name: tiny(name, num_classes).train() for name, num_classes in DETECTORS.items()}
     paths = {name: export_onnx(model, folder / f"{name}.onnx", 64, k=K) for name, model in models.items()}
-    # no temporaries left over
-    assert sorted(p.name for p in folder.iterdir()) == sorted(p.name for p in paths.values())
+    # no temporaries left over; the folder's output ledger lists the files
+    assert sorted(p.name for p in folder.iterdir() if p.name != LEDGER) == sorted(p.name for p in paths.values())
     return {name: (models[name], paths[name]) for name in DETECTORS}
 
 
@@ -132,6 +133,17 @@ def test_export_rejects_bad_sizes_and_keeps_old_file(tmp_path):
     with pytest.raises(ValueError, match="k must be"):
         export_onnx(tiny("centernet"), target, 64, k=0)
     assert target.read_bytes() == b"previous" and len(list(tmp_path.iterdir())) == 1
+
+
+def test_export_never_overwrites_a_file_it_did_not_write(tmp_path):
+    target = tmp_path / "model.onnx"
+    target.write_bytes(b"someone else's model")
+    with pytest.raises(OutputError, match="--force"):
+        export_onnx(tiny("centernet"), target, 64)
+    assert target.read_bytes() == b"someone else's model"
+    export_onnx(tiny("centernet"), target, 64, force=True)
+    export_onnx(tiny("centernet"), target, 64)  # now it is handkit's own output
+    assert onnx.load(target).graph.node
 
 
 TINY_OVERRIDES = ["experiment=det_centernet", "preset=cpu", "data.input_size=64", "model.head_channels=8"]

@@ -122,6 +122,24 @@ def render_sample(
     return split, frame
 
 
+#: largest synthetic image side, px (a 4096 px RGB-D sample is about 100 MB of PNGs)
+MAX_IMAGE_SIZE = 4096
+
+
+def check_synth_settings(n: int, kind: str, image_size: int, max_tilt_deg: float | None) -> None:
+    """ValueError naming the setting when a synthetic-data setting is out of range."""
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n (number of samples) must be an integer >= 1, got {n!r}")
+    if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)) or not 32 <= image_size <= MAX_IMAGE_SIZE:
+        raise ValueError(f"image_size must be an integer in [32, {MAX_IMAGE_SIZE}] px, got {image_size!r}")
+    if max_tilt_deg is not None and not (np.isfinite(max_tilt_deg) and 0 <= max_tilt_deg <= 180):
+        raise ValueError(f"max_tilt_deg must be null or a number in [0, 180] degrees, got {max_tilt_deg!r}")
+    if max_tilt_deg is not None and kind != "crops":
+        raise ValueError("max_tilt_deg applies to kind='crops' only")
+
+
 def generate_dataset(
     out: str | Path,
     n: int,
@@ -131,6 +149,7 @@ def generate_dataset(
     split_fractions: Sequence[float] = (0.8, 0.1, 0.1),
     max_tilt_deg: float | None = None,
     progress: bool = True,
+    force: bool = False,
 ) -> Path:
     """Generate ``n`` samples of ``kind`` ("crops": one hand per image; "scenes": upper body + two
     hands, bodies table) as image_size x image_size RGB / uint16 mm depth / label-mask PNGs, and
@@ -138,15 +157,13 @@ def generate_dataset(
 
     max_tilt_deg (crops only): None draws hand orientations uniformly over all rotations; a number
     limits them to palm / back views tilted at most that much (an easier set for short CPU runs).
+    ``out`` must be absent, empty or an earlier handkit output (``force`` replaces any folder).
     """
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-    if n < 1 or image_size < 32:
-        raise ValueError(f"need n >= 1 and image_size >= 32, got n={n}, image_size={image_size}")
+    check_synth_settings(n, kind, image_size, max_tilt_deg)
     _split(0.0, split_fractions)
     dataset = f"synth_{kind}"
     samples, instances, bodies = [], [], []
-    with schema.atomic_dataset_dir(out) as tmp:
+    with schema.atomic_dataset_dir(out, "handkit-data synth", force=force) as tmp:
         for sub in ("images", "depth", "mask"):
             (tmp / sub).mkdir()
         for i in track(range(n), description=f"{dataset} ({n})", disable=not progress):
