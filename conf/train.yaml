@@ -16,6 +16,7 @@ defaults:
   - preset: paper
   - optional preset_task@_global_: ${preset}_${task}     # per-task part of the preset
   - optional preset_model@_global_: ${preset}_${model}   # per-network part of the preset
+  - optional preset_data@_global_: ${preset}_${data}     # the synthetic data a preset generates
   - _self_
 
 experiment_name: ${hydra:runtime.choices.experiment}

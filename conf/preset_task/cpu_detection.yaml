@@ -1,13 +1,11 @@
 # @package _global_
-# The detectors shrunk for 2 CPU cores: 128 px scenes at 128 px input (32x32 output cells),
+# The detectors shrunk for 2 CPU cores: 128 px input (32x32 output cells; the 128 px scenes are in
+# preset_data/cpu_synth_scenes.yaml),
 # DLA-34 at a quarter of its channels, 32-channel heads, a few hundred steps.
 data:
   input_size: 128
   batch_size: 16
   num_workers: 0
-  synth:
-    n: 2000
-    image_size: 128
 model:
   width: 0.25
   head_channels: 32

@@ -1,17 +1,13 @@
 # @package _global_
 # 3DHandPoseNet shrunk to learn within minutes on 2 CPU cores: 64x64 crops (16x16 heatmaps),
 # 32-channel hourglasses, a few hundred steps, and a smaller, easier synthetic set cached in
-# memory (palm / back views within 40 degrees instead of any orientation).
+# memory (the synthetic data's own CPU sizes are in preset_data/cpu_synth_crops.yaml).
 data:
   input_size: 64
   batch_size: 32
   num_workers: 0
   sigma: 1.0
   cache_images: true
-  synth:
-    n: 3000
-    image_size: 128
-    max_tilt_deg: 40
 model:
   channels: 32
   hourglass_depth: 3

@@ -1,4 +1,5 @@
 # Keep the run's own metric settings; single keys can still be overridden (protocol.alignment=procrustes).
+task: null              # any task
 name: null
 alignment: null
 palm_root: null

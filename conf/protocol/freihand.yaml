@@ -1,4 +1,5 @@
 # FreiHAND official eval.py: scale-normalised Procrustes (reflections allowed), 0-50 mm, 100 steps.
+task: pose3d            # refused for runs of another task
 name: freihand_procrustes
 alignment: procrustes
 palm_root: false
