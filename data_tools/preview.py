@@ -11,6 +11,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from handkit import viz
+from handkit.checks import check_number
 from handkit.data.depth import load_depth_mm
 from handkit.data.schema import HandDataset, read_dataset
 from handkit.outputs import atomic_output_file
@@ -27,12 +28,9 @@ def check_preview_settings(out: Path, n: int, cols: int, size: int) -> None:
     """ValueError naming the option when a preview setting is out of range or the format unknown."""
     if out.suffix.lower() not in PREVIEW_EXTENSIONS:
         raise ValueError(f"{out}: unknown image extension {out.suffix!r}; use one of {', '.join(PREVIEW_EXTENSIONS)}")
-    if not 1 <= n <= MAX_PREVIEW_SAMPLES:
-        raise ValueError(f"--n must be in [1, {MAX_PREVIEW_SAMPLES}], got {n}")
-    if cols < 1:
-        raise ValueError(f"--cols must be >= 1, got {cols}")
-    if not 16 <= size <= MAX_TILE_SIZE:
-        raise ValueError(f"--size must be in [16, {MAX_TILE_SIZE}] px, got {size}")
+    check_number("--n", n, 1, MAX_PREVIEW_SAMPLES, integer=True)
+    check_number("--cols", cols, 1, MAX_PREVIEW_SAMPLES, integer=True)
+    check_number("--size (px)", size, 16, MAX_TILE_SIZE, integer=True)
 
 
 def _placeholder(width: int, height: int, text: str) -> np.ndarray:

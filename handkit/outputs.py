@@ -14,6 +14,9 @@ Rules (CONTRIBUTING.md, "Output rules"):
   failure (an exception, Ctrl-C, or SIGTERM once :func:`exit_cleanly_on_sigterm` is installed)
   removes the temporary, and a failed final rename puts the old output back.
 - New folders and files get the permissions of the user's umask (not ``mkdtemp``'s 0700).
+- A **run folder** of a Hydra app (train, eval, teleop) is created by Hydra, which writes its own
+  ``.hydra/`` and ``*.log`` there first; :func:`claim_run_dir` refuses one that holds anything else
+  not written by handkit, then marks it.
 """
 
 from __future__ import annotations
@@ -119,13 +122,30 @@ def atomic_output_dir(out: str | os.PathLike, tool: str, inputs: Iterable[str | 
     try:
         _normal_mode(tmp, directory=True)
         yield tmp
-        marker = {"tool": tool, "written": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+        marker = {"tool": tool, "written": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")}
         (tmp / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
         check_output_dir(out, inputs, force)
         _replace_dir(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def claim_run_dir(path: str | os.PathLike, tool: str) -> Path:
+    """Mark the Hydra run folder ``path`` as ``tool``'s; OutputError if it holds files that neither
+    Hydra (``.hydra/``, ``*.log``) nor a handkit tool wrote (e.g. ``hydra.run.dir`` set to a user folder)."""
+    path = Path(path).expanduser().resolve()
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{path}: the run folder is a file; choose another hydra.run.dir")
+    path.mkdir(parents=True, exist_ok=True)
+    if not (path / MARKER).is_file():
+        foreign = sorted(p.name for p in path.iterdir() if p.name != ".hydra" and p.suffix != ".log")
+        if foreign:
+            raise OutputError(f"{path}: the run folder holds files no handkit tool wrote ({', '.join(foreign[:5])}); "
+                              "choose another hydra.run.dir (or hydra.sweep.dir)")
+        marker = {"tool": tool, "written": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")}
+        (path / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
+    return path
 
 
 def _ledger(folder: Path) -> dict[str, dict[str, str]]:
@@ -186,7 +206,7 @@ def atomic_output_file(out: str | os.PathLike, tool: str, inputs: Iterable[str |
         raise
 
 
-def _raise_exit(signum: int, frame) -> None:  # noqa: ARG001 - signal handler signature
+def _raise_exit(signum: int, frame) -> None:
     raise SystemExit(128 + signum)
 
 

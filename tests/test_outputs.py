@@ -188,3 +188,35 @@ def test_preview_options_are_checked(tmp_path, capsys, synth_crops, args, messag
     rest = [] if args[0] == "--out-name" else args
     assert data_main(["preview", str(synth_crops), "--out", str(tmp_path / name), *rest]) == 2
     assert message in capsys.readouterr().out and not (tmp_path / name).exists()
+
+
+# ------------------------------------------------------------------ run folders of the Hydra apps
+def test_train_and_eval_refuse_a_run_folder_of_user_files(tmp_path):
+    from handkit.cli.eval import evaluate
+    from handkit.cli.train import train
+    from tests.conftest import compose_config
+
+    run = _user_folder(tmp_path / "run")
+    (run / ".hydra").mkdir()  # what Hydra itself writes first is fine
+    (run / "train.log").write_text("")
+    with pytest.raises(OutputError, match="thesis.tex"):
+        train(compose_config("train", ["preset=cpu"], run))
+    ckpt = tmp_path / "fake.ckpt"
+    ckpt.write_bytes(b"")
+    with pytest.raises(OutputError, match="thesis.tex"):
+        evaluate(compose_config("eval", [f"ckpt_path={ckpt}"], run))
+    assert sorted(p.name for p in run.iterdir()) == [".hydra", "thesis.tex", "train.log"]
+
+
+def test_unreadable_dataset_files_are_named(tmp_path, capsys):
+    from handkit.data.schema import read_dataset
+
+    out = generate_dataset(tmp_path / "d", 2, image_size=32, progress=False)
+    (out / "samples.parquet").write_bytes(b"PAR1 truncated")
+    with pytest.raises(ValueError, match="samples.parquet: unreadable Parquet"):
+        read_dataset(out)
+    (out / "manifest.json").write_bytes(b'{"dataset": "caf\xe9"}')  # Latin-1, not UTF-8
+    with pytest.raises(ValueError, match="manifest.json: not UTF-8"):
+        read_dataset(out)
+    assert data_main(["stats", str(out)]) == 2
+    assert "manifest.json: not UTF-8" in capsys.readouterr().out

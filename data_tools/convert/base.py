@@ -31,6 +31,7 @@ import pyarrow.parquet as pq
 from PIL import Image
 from rich.progress import track
 
+from handkit.checks import check_number
 from handkit.data import schema
 from handkit.outputs import check_output_dir
 
@@ -203,8 +204,7 @@ def run_conversion(
     """Convert ``src`` into the unified dataset folder ``out`` (see the module docstring)."""
     if on_error not in ("fail", "skip"):
         raise ValueError(f"on_error must be 'fail' or 'skip', got {on_error!r}")
-    if isinstance(shard_size, bool) or not isinstance(shard_size, int) or not 1 <= shard_size <= MAX_SHARD_SIZE:
-        raise ValueError(f"shard_size must be an integer in [1, {MAX_SHARD_SIZE}], got {shard_size!r}")
+    check_number("shard_size", shard_size, 1, MAX_SHARD_SIZE, integer=True)
     src = Path(src).resolve()
     if not src.is_dir():
         raise FileNotFoundError(f"{src}: source folder not found")

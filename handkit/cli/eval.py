@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, run_record, setup_run
 from handkit.metrics.record import split_stage_metrics, write_metrics
-from handkit.outputs import exit_cleanly_on_sigterm
+from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 
 register_resolvers()
 
@@ -90,6 +90,7 @@ def evaluate(cfg: DictConfig) -> dict:
     ckpt = Path(cfg.ckpt_path)
     if not ckpt.is_file():
         raise FileNotFoundError(f"{ckpt}: checkpoint not found")
+    claim_run_dir(cfg.paths.output_dir, "handkit-eval")
     run_cfg = OmegaConf.load(run_config_of(ckpt))
     module = str(run_cfg.task.get("_target_", "")).rpartition(".")[2]
     run_task = TASK_OF_MODULE.get(module, module)

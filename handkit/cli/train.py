@@ -15,15 +15,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, run_record, setup_run
 from handkit.metrics.record import split_stage_metrics, write_metrics
-from handkit.outputs import exit_cleanly_on_sigterm
+from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 
 register_resolvers()
 
 
 def train(cfg: DictConfig) -> dict:
     """Fit, validate (and test) the best checkpoint, write the metrics record into ``paths.output_dir``."""
-    out_dir = Path(cfg.paths.output_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = claim_run_dir(cfg.paths.output_dir, "handkit-train")
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     setup_run(cfg)
     datamodule, task = build(cfg)

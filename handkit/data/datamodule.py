@@ -19,6 +19,7 @@ import lightning as L
 import numpy as np
 from torch.utils.data import DataLoader, Dataset
 
+from handkit.checks import check_number
 from handkit.data.codecs import gaussian_heatmaps, to_heatmap_coords
 from handkit.data.schema import HandDataset, column_array, read_dataset
 from handkit.data.transforms import (
@@ -201,6 +202,10 @@ class SplitDataModule(L.LightningDataModule):
     def __init__(self, root: str, batch_size: int, num_workers: int, augment: dict[str, float] | None,
                  splits: dict[str, str] | None, synth: dict[str, Any] | None, item_args: dict[str, Any]):
         super().__init__()
+        check_number("data.batch_size", batch_size, 1, integer=True)
+        check_number("data.num_workers", num_workers, 0, 256, integer=True)
+        for key, value in (augment or {}).items():
+            check_number(f"data.augment.{key}", value, 0.0, 1.0)
         self.root = Path(root)
         self.batch_size = batch_size
         self.num_workers = num_workers
@@ -272,6 +277,11 @@ class Pose3DDataModule(SplitDataModule):
         min_joints3d: int = NUM_HAND_JOINTS,
         synth: dict[str, Any] | None = None,
     ):
+        check_number("data.input_size", input_size, 16, 4096, integer=True)
+        check_number("data.heatmap_stride", heatmap_stride, 1, input_size, integer=True)
+        check_number("data.sigma", sigma, 0.0, 100.0, lo_open=True)
+        check_number("data.crop_enlarge", crop_enlarge, 0.0, 10.0, lo_open=True)
+        check_number("data.min_joints3d", min_joints3d, 1, NUM_HAND_JOINTS, integer=True)
         super().__init__(root, batch_size, num_workers, augment, splits, synth, item_args={
             "input_size": input_size, "heatmap_stride": heatmap_stride, "sigma": sigma,
             "crop_enlarge": crop_enlarge, "root_joint": root_joint, "scale_bone": scale_bone,

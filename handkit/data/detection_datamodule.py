@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from handkit.checks import check_number
 from handkit.data.datamodule import SplitDataModule, load_rgb
 from handkit.data.depth import load_depth_mm
 from handkit.data.fusion import RGBDFusion
@@ -275,8 +276,10 @@ class DetectionDataModule(SplitDataModule):
     ):
         if classes not in CLASS_SETUPS:
             raise ValueError(f"detection classes must be one of {CLASS_SETUPS}, got {classes!r}")
-        if max_hands < 1 or input_size < 8:
-            raise ValueError(f"need max_hands >= 1 and input_size >= 8, got {max_hands}, {input_size}")
+        check_number("data.max_hands", max_hands, 1, 1000, integer=True)
+        check_number("data.input_size", input_size, 8, 4096, integer=True)
+        check_number("data.d_min", d_min, 0.0)
+        check_number("data.d_max", d_max, d_min, lo_open=True)
         super().__init__(
             root, batch_size, num_workers, augment, splits,
             synth={"kind": "scenes", **synth} if synth else None,  # scenes: bodies + two hands

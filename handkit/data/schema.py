@@ -318,9 +318,13 @@ def read_dataset(root: str | os.PathLike) -> HandDataset:
     if not man_path.is_file():
         raise FileNotFoundError(f"{man_path}: no manifest.json; is {root} a handkit dataset?")
     try:
-        manifest = json.loads(man_path.read_text())
+        manifest = json.loads(man_path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{man_path}: not UTF-8 text ({e.reason} at byte {e.start})") from e
     except json.JSONDecodeError as e:
         raise ValueError(f"{man_path}: invalid JSON ({e})") from e
+    if not isinstance(manifest, dict):
+        raise ValueError(f"{man_path}: the manifest must be a JSON object, got {type(manifest).__name__}")
     tables: dict[str, pa.Table | None] = {}
     for name in TABLES:
         path = root / f"{name}.parquet"
@@ -329,5 +333,8 @@ def read_dataset(root: str | os.PathLike) -> HandDataset:
                 tables[name] = None
                 continue
             raise FileNotFoundError(f"{path}: missing table {name!r}")
-        tables[name] = pq.read_table(path)
+        try:
+            tables[name] = pq.read_table(path)
+        except (pa.ArrowException, OSError) as e:
+            raise ValueError(f"{path}: unreadable Parquet table {name!r} ({e})") from e
     return HandDataset(root=root, manifest=manifest, **tables)  # type: ignore[arg-type]

@@ -12,11 +12,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from handkit.checks import check_loss_weights
 from handkit.data.codecs import body_heatmap_targets, encode_centernet_targets
 from handkit.data.transforms import IMAGENET_MEAN, IMAGENET_STD, warp_boxes
 from handkit.losses import detection_total_loss
 from handkit.metrics.detection import DetectionEvaluator
-from handkit.tasks.optim import adam_multistep
+from handkit.tasks.optim import adam_multistep, check_optimizer
 from handkit.viz import draw_detections, grid
 
 #: test images drawn into ``detections_test.png`` (the detections-with-sides figure)
@@ -51,6 +52,8 @@ class DetectionTask(L.LightningModule):
         self.monitor = monitor
         self.loss_args = dict(loss)
         self.optim_args = dict(optimizer)
+        check_optimizer(self.optim_args)
+        check_loss_weights("task.loss", self.loss_args)
         self.metric_args = dict(metric)
         self._evaluators: dict[str, DetectionEvaluator] = {}
         self._examples: list[np.ndarray] = []

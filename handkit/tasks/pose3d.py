@@ -9,10 +9,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from handkit.checks import check_loss_weights
 from handkit.losses import pose3d_total_loss
 from handkit.metrics.pose3d import align_prediction, pose3d_metrics
 from handkit.skeleton import MIDDLE_MCP, REFERENCE_BONES, ROOT_JOINTS
-from handkit.tasks.optim import adam_multistep
+from handkit.tasks.optim import adam_multistep, check_optimizer
 
 
 def score_pose3d(pred_norm: np.ndarray, gt_mm: np.ndarray, vis: np.ndarray, protocol: dict[str, Any]) -> dict:
@@ -66,6 +67,8 @@ class Pose3DTask(L.LightningModule):
         self.model = model
         self.loss_args = dict(loss)
         self.optim_args = dict(optimizer)
+        check_optimizer(self.optim_args)
+        check_loss_weights("task.loss", self.loss_args)
         self.metric_args = dict(metric)
         # the training set's mean normalised pose, saved with the checkpoint (the "mean pose" reference)
         self.register_buffer("mean_pose", torch.full((21, 3), float("nan")))

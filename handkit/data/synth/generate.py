@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from rich.progress import track
 
+from handkit.checks import check_number
 from handkit.data import schema
 from handkit.data.synth.gestures import GESTURE_NAMES, GESTURE_VOCAB
 from handkit.data.synth.render import Frame, render_crop, render_scene
@@ -122,20 +123,19 @@ def render_sample(
     return split, frame
 
 
-#: largest synthetic image side, px (a 4096 px RGB-D sample is about 100 MB of PNGs)
+#: largest synthetic image side, px (a 4096 px RGB-D sample is about 100 MB of PNGs), and sample count
 MAX_IMAGE_SIZE = 4096
+MAX_SAMPLES = 10_000_000
 
 
 def check_synth_settings(n: int, kind: str, image_size: int, max_tilt_deg: float | None) -> None:
     """ValueError naming the setting when a synthetic-data setting is out of range."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n (number of samples) must be an integer >= 1, got {n!r}")
-    if isinstance(image_size, bool) or not isinstance(image_size, (int, np.integer)) or not 32 <= image_size <= MAX_IMAGE_SIZE:
-        raise ValueError(f"image_size must be an integer in [32, {MAX_IMAGE_SIZE}] px, got {image_size!r}")
-    if max_tilt_deg is not None and not (np.isfinite(max_tilt_deg) and 0 <= max_tilt_deg <= 180):
-        raise ValueError(f"max_tilt_deg must be null or a number in [0, 180] degrees, got {max_tilt_deg!r}")
+    check_number("n (number of samples)", n, 1, MAX_SAMPLES, integer=True)
+    check_number("image_size (px)", image_size, 32, MAX_IMAGE_SIZE, integer=True)
+    if max_tilt_deg is not None:
+        check_number("max_tilt_deg", max_tilt_deg, 0.0, 180.0)
     if max_tilt_deg is not None and kind != "crops":
         raise ValueError("max_tilt_deg applies to kind='crops' only")
 
