@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import cv2
@@ -10,9 +11,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from PIL import Image
 
 from handkit.data import schema
-from handkit.data.validate import Violation, validate_dataset
+from handkit.data.validate import TRAILER_BYTES, Violation, validate_dataset
 from handkit.skeleton import BODY_FORMAT, NUM_BODY_KEYPOINTS, NUM_HAND_JOINTS
 
 W, H = 64, 48
@@ -273,3 +275,196 @@ def test_one_bad_hand_among_thousands_is_named(tmp_path: Path):
     root, bad = many_hands_dataset(tmp_path / "big", n_samples=1_000, per_sample=4, bad_index=777)
     violations = validate_dataset(root, check_files=False)
     assert [(v.sample_id, v.instance_id, v.column) for v in violations] == [bad]
+
+
+# ---------------------------------------------------------------- referenced files: contents and paths
+def png_chunks(data: bytes) -> list[tuple[bytes, int, int]]:
+    """(type, start of its data, end of its data) for each chunk of a PNG file."""
+    chunks, pos = [], 8
+    while pos + 8 <= len(data):
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        chunks.append((data[pos + 4:pos + 8], pos + 8, pos + 8 + length))
+        pos += 12 + length
+    return chunks
+
+
+def copy_of(dataset: Path, tmp_path: Path) -> Path:
+    out = tmp_path / dataset.name
+    shutil.copytree(dataset, out)
+    return out
+
+
+def test_synth_dataset_is_valid_in_both_modes(synth_crops: Path):
+    assert validate_dataset(synth_crops) == []
+    assert validate_dataset(synth_crops, deep=True) == []
+
+
+def test_png_truncated_inside_idat(synth_crops: Path, tmp_path: Path):
+    """Cut in the middle of the IDAT data: PIL's header read alone does not notice (size and mode
+    come from IHDR); header mode catches it by the missing IEND trailer, deep mode by decoding."""
+    root = copy_of(synth_crops, tmp_path)
+    path = root / "images" / "000005.png"
+    data = path.read_bytes()
+    _, start, end = next(c for c in png_chunks(data) if c[0] == b"IDAT")
+    path.write_bytes(data[: (start + end) // 2])
+    with Image.open(path) as im:
+        assert im.size == (64, 64)  # the header read succeeds on the cut file
+    for deep in (False, True):
+        v = only(validate_dataset(root, deep=deep))
+        assert (v.table, v.sample_id, v.column) == ("samples", "synth_crops/000005", "image_path")
+        assert str(path.resolve()) in v.message
+    assert "truncated PNG (no IEND chunk" in only(validate_dataset(root)).message
+    assert "unreadable image" in only(validate_dataset(root, deep=True)).message
+
+
+def test_corrupt_pixel_data_of_the_same_length_needs_deep(synth_crops: Path, tmp_path: Path):
+    """Bytes overwritten inside IDAT keep the header and the IEND trailer: header mode passes the
+    file (documented limit); deep mode decodes it (libpng's CRC check fails, as cv2.imread would)."""
+    root = copy_of(synth_crops, tmp_path)
+    path = root / "depth" / "000007.png"
+    data = bytearray(path.read_bytes())
+    _, start, end = next(c for c in png_chunks(bytes(data)) if c[0] == b"IDAT")
+    mid = (start + end) // 2
+    data[mid:mid + 16] = bytes(255 - b for b in data[mid:mid + 16])
+    path.write_bytes(bytes(data))
+    assert validate_dataset(root) == []
+    v = only(validate_dataset(root, deep=True))
+    assert (v.table, v.sample_id, v.column) == ("samples", "synth_crops/000007", "depth_path")
+    assert str(path.resolve()) in v.message
+
+
+def test_jpeg_cut_short_and_jpeg_with_trailing_bytes(tiny: Path):
+    """A cut JPEG lacks its end-of-image marker (header mode) and fails to decode (deep). Extra bytes
+    after the marker (beyond TRAILER_BYTES) look like a cut file to header mode only (documented)."""
+    rgb = cv2.imencode(".jpg", np.random.default_rng(0).integers(0, 255, (H, W, 3), dtype=np.uint8))[1].tobytes()
+    (tiny / "rgb" / "cut.jpg").write_bytes(rgb[: len(rgb) // 2])
+    (tiny / "rgb" / "padded.jpg").write_bytes(rgb + bytes(TRAILER_BYTES + 1))
+    rewrite_column(tiny / "samples.parquet", "image_path", pa.array(
+        ["rgb/000000.png", "rgb/cut.jpg", "rgb/padded.jpg", "rgb/000003.png"], pa.string()))
+    found = {v.sample_id: v.message for v in validate_dataset(tiny)}
+    assert set(found) == {"tiny/000001", "tiny/000002"}
+    assert "truncated JPEG (no end-of-image marker" in found["tiny/000001"]
+    v = only(validate_dataset(tiny, deep=True))
+    assert v.sample_id == "tiny/000001" and "image file is truncated" in v.message
+
+
+def test_unreadable_file_names_sample_column_file_and_reason(tiny: Path):
+    (tiny / "mask" / "000003.png").write_bytes(b"not an image at all")
+    (tiny / "rgb" / "000000.png").write_bytes(b"")
+    found = {(v.sample_id, v.column): v.message for v in validate_dataset(tiny)}
+    assert set(found) == {("tiny/000003", "mask_path"), ("tiny/000000", "image_path")}
+    assert found[("tiny/000003", "mask_path")].startswith(f"{(tiny / 'mask' / '000003.png').resolve()}: unreadable image (")
+    assert "cannot identify image file" in found[("tiny/000000", "image_path")]
+
+
+def test_image_depth_and_mask_of_another_size_than_the_table(tiny: Path):
+    cv2.imwrite(str(tiny / "rgb" / "000002.png"), np.zeros((H, W + 1, 3), np.uint8))
+    cv2.imwrite(str(tiny / "depth" / "000001.png"), np.zeros((H // 2, W // 2), np.uint16))
+    cv2.imwrite(str(tiny / "mask" / "000003.png"), np.zeros((H - 1, W), np.uint8))
+    found = {(v.sample_id, v.column): str(v) for v in validate_dataset(tiny)}
+    assert set(found) == {("tiny/000002", "image_path"), ("tiny/000001", "depth_path"), ("tiny/000003", "mask_path")}
+    assert f"{W + 1}x{H} px but image_width x image_height say {W}x{H}" in found[("tiny/000002", "image_path")]
+    assert f"{W // 2}x{H // 2} px but depth_width x depth_height say {W}x{H}" in found[("tiny/000001", "depth_path")]
+    # depth of its own size is fine when the table says so, and not compared when the size is null
+    rewrite_column(tiny / "samples.parquet", "depth_width", pa.array([W, W // 2, W, None], pa.int32()))
+    rewrite_column(tiny / "samples.parquet", "depth_height", pa.array([H, H // 2, H, None], pa.int32()))
+    cv2.imwrite(str(tiny / "depth" / "000003.png"), np.zeros((7, 9), np.uint16))
+    assert {(v.sample_id, v.column) for v in validate_dataset(tiny)} == {
+        ("tiny/000002", "image_path"), ("tiny/000003", "mask_path"),
+    }
+
+
+def test_depth_bit_depth_must_match_its_encoding(tiny: Path):
+    cv2.imwrite(str(tiny / "depth" / "000000.png"), np.full((H, W), 40, np.uint8))  # 8-bit, uint16_mm declared
+    v = only(validate_dataset(tiny))
+    assert (v.table, v.sample_id, v.column) == ("samples", "tiny/000000", "depth_path")
+    assert "PIL mode 'L', but depth_encoding 'uint16_mm' needs a 16-bit single-channel image" in v.message
+    # the same 8-bit file declared 'unknown' passes; a 16-bit file declared RHD's RG8 packing does not
+    rewrite_column(tiny / "samples.parquet", "depth_encoding",
+                   pa.array(["unknown", "rhd_rg8_5m", "uint16_mm", "uint16_mm"], pa.string()))
+    v = only(validate_dataset(tiny))
+    assert (v.sample_id, v.column) == ("tiny/000001", "depth_path")
+    assert "'rhd_rg8_5m' needs an 8-bit 3-channel image" in v.message
+    cv2.imwrite(str(tiny / "depth" / "000001.png"), np.zeros((H, W, 3), np.uint8))
+    assert validate_dataset(tiny) == []
+
+
+def test_channels_of_image_and_mask(tiny: Path):
+    """A 3-channel PNG mask is refused (a colour rendering, not labels); an RGB JPEG mask (how
+    FreiHAND ships grey masks) and grey / RGBA images pass; a 16-bit grey 'image' (a depth map) fails."""
+    cv2.imwrite(str(tiny / "mask" / "000002.png"), np.zeros((H, W, 3), np.uint8))
+    v = only(validate_dataset(tiny))
+    assert (v.sample_id, v.column) == ("tiny/000002", "mask_path")
+    assert "PIL mode 'RGB' is not a single-channel label mask" in v.message
+    cv2.imwrite(str(tiny / "mask" / "000002.jpg"), np.zeros((H, W, 3), np.uint8))
+    cv2.imwrite(str(tiny / "rgb" / "000000.png"), np.zeros((H, W), np.uint8))
+    cv2.imwrite(str(tiny / "rgb" / "000001.png"), np.zeros((H, W, 4), np.uint8))
+    cv2.imwrite(str(tiny / "rgb" / "000003.png"), np.zeros((H, W), np.uint16))
+    masks = [f"mask/{i:06d}.{'jpg' if i == 2 else 'png'}" for i in range(4)]
+    rewrite_column(tiny / "samples.parquet", "mask_path", pa.array(masks, pa.string()))
+    v = only(validate_dataset(tiny))
+    assert (v.sample_id, v.column) == ("tiny/000003", "image_path")
+    assert "PIL mode 'I;16' is not an 8-bit grey or colour image" in v.message
+
+
+def test_paths_leaving_the_image_root(tiny: Path):
+    """'../x.png' and absolute paths are violations even where the file exists (and without
+    opening files); they are never opened, and never crash. A '..' that stays inside is fine."""
+    cv2.imwrite(str(tiny.parent / "x.png"), np.zeros((H, W, 3), np.uint8))
+    paths = [f"rgb/{i:06d}.png" for i in range(4)]
+    paths[1] = "../x.png"
+    paths[3] = str(tiny / "rgb" / "000003.png")  # absolute, though inside the root
+    rewrite_column(tiny / "samples.parquet", "image_path", pa.array(paths, pa.string()))
+    rewrite_column(tiny / "samples.parquet", "depth_path", pa.array(
+        [str(tiny.parent / "x.png"), "depth/000001.png", "depth/000002.png", "depth/000003.png"], pa.string()))
+    rewrite_column(tiny / "samples.parquet", "mask_path", pa.array(
+        ["mask/000000.png", "mask/../mask/000001.png", "mask/../../mask/x.png", None], pa.string()))
+    for check_files in (True, False):
+        found = {(v.sample_id, v.column): v.message for v in validate_dataset(tiny, check_files=check_files)}
+        assert set(found) == {
+            ("tiny/000001", "image_path"), ("tiny/000003", "image_path"), ("tiny/000000", "depth_path"),
+            ("tiny/000002", "mask_path"),
+        }
+        assert "'../x.png' leaves" in found[("tiny/000001", "image_path")]
+        assert "absolute or '..' paths are refused" in found[("tiny/000002", "mask_path")]
+        assert found[("tiny/000003", "image_path")].startswith(f"absolute path {paths[3]!r}")
+
+
+def test_manifest_image_root_leaving_the_dataset_folder(tiny: Path):
+    manifest = json.loads((tiny / "manifest.json").read_text())
+    manifest["image_root"] = "../elsewhere"
+    (tiny / "manifest.json").write_text(json.dumps(manifest))
+    v = only(validate_dataset(tiny))
+    assert (v.table, v.column) == ("manifest", "image_root")
+    assert "'../elsewhere' leaves" in v.message
+    manifest["image_root"] = str(tiny)  # an absolute root declares an external folder
+    (tiny / "manifest.json").write_text(json.dumps(manifest))
+    assert validate_dataset(tiny) == []
+
+
+def test_duplicate_sample_id_is_reported_once(tmp_path: Path):
+    """A sample written twice with its hands (as a converter that emits a frame twice would): one
+    violation naming the id and the two rows; no duplicate instance_id or dangling hands follow."""
+    samples, instances, bodies = make_records()
+    samples.insert(3, dict(samples[1]))
+    instances += [dict(inst) for inst in instances if inst["sample_id"] == "tiny/000001"]
+    v = only(validate_dataset(write_dataset(tmp_path / "ds", samples, instances, bodies), deep=True))
+    assert (v.table, v.sample_id, v.instance_id, v.column) == ("samples", "tiny/000001", None, "sample_id")
+    assert v.message == "duplicate sample_id: 2 rows share it (rows 1, 3)"
+
+
+def test_duplicate_sample_id_of_another_size_causes_no_box_errors(tmp_path: Path):
+    """The second row of a shared id is a larger image; its hands lie outside the first row's size.
+    Which row they belong to is ambiguous, so they are not checked against either."""
+    samples, instances, bodies = make_records()
+    big = dict(samples[1], image_path="rgb/big.png", image_width=2 * W, image_height=2 * H,
+               mask_path="mask/big.png", depth_path="depth/big.png", depth_width=2 * W, depth_height=2 * H, K=None)
+    samples.append(big)
+    instances.append(dict(instances[-1], sample_id="tiny/000001", instance_id=5,
+                          bbox_xyxy=[W + 5, H + 5, 2 * W - 5, 2 * H - 5]))
+    root = write_dataset(tmp_path / "ds", samples, instances, bodies)
+    cv2.imwrite(str(root / "rgb" / "big.png"), np.zeros((2 * H, 2 * W, 3), np.uint8))
+    cv2.imwrite(str(root / "depth" / "big.png"), np.zeros((2 * H, 2 * W), np.uint16))
+    cv2.imwrite(str(root / "mask" / "big.png"), np.zeros((2 * H, 2 * W), np.uint8))
+    v = only(validate_dataset(root))
+    assert (v.sample_id, v.column, v.message) == ("tiny/000001", "sample_id", "duplicate sample_id: 2 rows share it (rows 1, 4)")

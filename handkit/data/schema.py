@@ -288,9 +288,10 @@ def path_under(base: Path, relpath: str, what: str) -> Path:
     (an absolute path, or ``..`` climbing out). Symlinks inside ``base`` are followed as usual."""
     base = Path(os.path.normpath(base))
     joined = Path(os.path.normpath(base / relpath))
-    if joined != base and base not in joined.parents:
+    if os.path.isabs(relpath) or (joined != base and base not in joined.parents):
         raise ValueError(f"{what} {relpath!r} leaves {base} (absolute or '..' paths are refused)")
     return joined
+
 
 def column_array(tab: pa.Table, table: str, name: str, fill: float = np.nan) -> np.ndarray:
     col = column(table, name)

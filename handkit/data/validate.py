@@ -3,21 +3,29 @@
 :func:`validate_dataset` returns every problem it finds as a :class:`Violation` naming the table,
 row (sample / instance / body) and column. All row checks are vectorised over whole columns, so a
 dataset of 100k hands validates in seconds; only the violations themselves are built per row.
+
+Referenced files (``image_path``, ``depth_path``, ``mask_path``) are opened once per distinct path;
+see :func:`validate_dataset` for what the default header check and ``deep=True`` each catch.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import os
+import warnings
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
+from PIL import Image
 
 from handkit.data import schema
 from handkit.skeleton import HAND_JOINT_NAMES, SIDES
@@ -28,6 +36,86 @@ VALID_STATES = (0, 1, 2, 3)
 MANIFEST_KEYS = {"format_version": str, "dataset": str, "image_root": str, "splits": dict}
 #: ``kp3d_frame`` values for which kp2d must equal the projection of kp3d (null counts as metric).
 METRIC_KP3D_FRAMES = ("color_camera",)
+
+#: PIL modes an ``image_path`` file may have: 8-bit grey, palette or colour, which the loaders'
+#: ``cv2.imread(..., IMREAD_COLOR)`` turns into BGR without loss. High bit depth single-channel
+#: modes (``I;16``, ``I``, ``F``) are refused: such a file is almost always a depth map.
+IMAGE_MODES = ("1", "L", "LA", "P", "PA", "RGB", "RGBA", "RGBX", "CMYK", "YCbCr")
+#: PIL modes of a 16-bit single-channel image (a 16-bit grey PNG opens as ``I;16``; Pillow < 10
+#: and some TIFFs say ``I``, which counts as 16-bit only for PNG, whose grey depth stops at 16).
+UINT16_MODES = ("I;16", "I;16B", "I;16L", "I;16N")
+#: Per depth_encoding, a predicate on (PIL mode, format) and what it requires.
+DEPTH_MODES: dict[str, tuple[Callable[[str, str | None], bool], str]] = {
+    "uint16_mm": (lambda mode, fmt: mode in UINT16_MODES or (mode == "I" and fmt == "PNG"),
+                  "a 16-bit single-channel image"),
+    "rhd_rg8_5m": (lambda mode, fmt: mode == "RGB", "an 8-bit 3-channel image (depth packed in R and G)"),
+}
+#: PIL modes a mask may have: one channel of labels (8-bit, 16-bit, palette indices or bits). A
+#: 3-channel mask is accepted only as JPEG, the lossy format grey masks are commonly shipped in as
+#: RGB (FreiHAND); a 3-channel PNG / TIFF mask is refused (it is a colour rendering, not labels).
+MASK_MODES = ("1", "L", "P", "I", "I;16", "I;16B", "I;16L", "I;16N")
+FILE_COLUMNS = ("image_path", "depth_path", "mask_path")
+#: Bytes at the end of a file searched for the format's end marker (PNG IEND chunk, JPEG EOI).
+TRAILER_BYTES = 1024
+_END_MARKERS = {"PNG": (b"IEND\xaeB`\x82", "IEND chunk"), "JPEG": (b"\xff\xd9", "end-of-image marker")}
+#: sample_rows() value for a row whose sample_id is shared by several samples (join ambiguous).
+AMBIGUOUS = -2
+#: Threads opening referenced files, and files per task.
+INSPECT_THREADS = min(8, (os.cpu_count() or 1) + 2)
+INSPECT_CHUNK = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class _FileInfo:
+    """What reading one referenced file found: ``error`` set (row-independent message) or its header."""
+
+    path: str
+    error: str | None = None
+    width: int = -1
+    height: int = -1
+    mode: str = ""
+    format: str | None = None
+
+
+def _inspect_file(path: str, deep: bool) -> _FileInfo:
+    """Open ``path`` once. Header mode: the header (size, mode, format) and, for PNG / JPEG, the
+    end marker in the last TRAILER_BYTES. ``deep``: read every byte and decode all pixels with PIL
+    and with cv2 (the decoder the data loaders use); the decoders find truncation themselves, so
+    the end-marker check (which trailing bytes after the marker would fool) is skipped."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read() if deep else None
+            with Image.open(io.BytesIO(data) if deep else f) as im:
+                info = _FileInfo(path, None, im.size[0], im.size[1], im.mode, im.format)
+                if deep:
+                    im.load()
+            marker = None if deep else _END_MARKERS.get(info.format or "")
+            if marker is not None:
+                f.seek(max(0, f.seek(0, os.SEEK_END) - TRAILER_BYTES))
+                if marker[0] not in f.read():
+                    return _FileInfo(path, f"{path}: truncated {info.format} (no {marker[1]} at the end of the file)")
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+        return _FileInfo(path, f"file not found: {path}")
+    except Exception as e:  # noqa: BLE001 - any decoder failure is a finding about the file, not a crash
+        return _FileInfo(path, f"{path}: unreadable image ({type(e).__name__}: {e})")
+    if deep and cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) is None:
+        return _FileInfo(path, f"{path}: cv2.imdecode cannot decode it (corrupt or truncated pixel data)")
+    return info
+
+
+def _inspect_files(files: list[str], deep: bool, threads: int) -> list[_FileInfo]:
+    """:func:`_inspect_file` on each file, in chunks on ``threads`` threads (decoders release the
+    GIL, and reads of a cold or network disk overlap)."""
+    def chunk(part: list[str]) -> list[_FileInfo]:
+        return [_inspect_file(f, deep) for f in part]
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # large images are fine here
+        if threads <= 1 or len(files) < 2 * INSPECT_CHUNK:
+            return chunk(files)
+        parts = [files[i:i + INSPECT_CHUNK] for i in range(0, len(files), INSPECT_CHUNK)]
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            return [info for part in pool.map(chunk, parts) for info in part]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,10 +143,13 @@ class Violation:
 class _Checker:
     """Tables of one dataset, the columns fit for checking, and the violations found so far."""
 
-    def __init__(self, root: Path, reproj_tol_px: float, check_files: bool):
+    def __init__(self, root: Path, reproj_tol_px: float, check_files: bool, deep: bool = False):
         self.root = root
         self.reproj_tol_px = reproj_tol_px
         self.check_files = check_files
+        self.deep = deep
+        self.image_root: Path | None = None
+        self.duplicate_sample_ids: pd.Index | None = None
         self.violations: list[Violation] = []
         self.manifest: dict | None = None
         self.tables: dict[str, pa.Table] = {}
@@ -137,6 +228,14 @@ class _Checker:
         if convention != schema.KEYPOINT_CONVENTION:
             self.add("manifest", "keypoint_convention", f"{convention!r} != {schema.KEYPOINT_CONVENTION!r}")
 
+    def read_image_root(self) -> None:
+        """``self.image_root`` from the manifest ("." when it has none); a root that leaves the
+        dataset folder is one manifest violation, and then no path is resolved against it."""
+        try:
+            self.image_root = schema.HandDataset(self.root, self.manifest or {}, None, None, None).image_root
+        except ValueError as e:
+            self.add("manifest", "image_root", str(e))
+
     def read_tables(self) -> None:
         for name in schema.TABLES:
             path = self.root / f"{name}.parquet"
@@ -188,9 +287,15 @@ class _Checker:
         if self.has(t, "sample_id"):
             sample_ids = pd.Series(self.values(t, "sample_id"))
             counts = sample_ids.value_counts()
-            for sid, n in counts[counts > 1].items():
-                self.add(t, "sample_id", f"duplicate sample_id ({n} rows)", sample_id=sid)
+            duplicated = counts[counts > 1]
+            rows_of: dict[str, list[int]] = {}
+            for row in np.flatnonzero(sample_ids.isin(duplicated.index).to_numpy()).tolist():
+                rows_of.setdefault(sample_ids[row], []).append(row)
+            for sid, n in duplicated.items():
+                listed = ", ".join(map(str, rows_of[sid][:5])) + (", ..." if n > 5 else "")
+                self.add(t, "sample_id", f"duplicate sample_id: {n} rows share it (rows {listed})", sample_id=sid)
             self.sample_index = pd.Index(sample_ids.drop_duplicates())
+            self.duplicate_sample_ids = pd.Index(duplicated.index)
         for name in ("image_width", "image_height", "depth_width", "depth_height"):
             if self.has(t, name):
                 size = self.tables[t].column(name).fill_null(1).to_numpy()
@@ -205,18 +310,86 @@ class _Checker:
                 finite = np.isfinite(self.array(t, name)).all(axis=(1, 2))
                 bad = ~self.nulls(t, name) & ~finite
                 self.rows(t, bad, name, "non-finite values")
-        if self.check_files:
-            for name in ("image_path", "depth_path", "mask_path"):
+        if self.image_root is not None:
+            for name in FILE_COLUMNS:
                 if self.has(t, name):
-                    self.check_files_exist(name)
+                    self.check_file_column(name)
 
-    def check_files_exist(self, name: str) -> None:
-        image_root = schema.HandDataset(self.root, self.manifest or {}, None, None, None).image_root
-        paths = pd.Series(self.values("samples", name))
-        present = paths.notna()
-        exists = {p: os.path.isfile(image_root / p) for p in paths[present].unique()}
-        missing = present & ~paths.map(exists).fillna(False).astype(bool)
-        self.rows("samples", missing.to_numpy(), name, lambda i: f"file not found: {image_root / paths[i]}")
+    def resolve_paths(self, name: str) -> tuple[list, dict[str, str]]:
+        """Per row the path in column ``name`` (None where null), and each distinct path inside the
+        image root -> its file. An absolute path (even one pointing into the root: the format's
+        paths are relative, so the folder can move) and one that climbs out with '..' are
+        violations. Only a path holding '..' can climb out, so only those go through
+        :func:`schema.path_under`; the rest are joined as strings (fast for 100k rows)."""
+        assert self.image_root is not None
+        paths = self.tables["samples"].column(name).to_pylist()
+        base = str(self.image_root)
+        files: dict[str, str] = {}
+        outside: dict[str, str] = {}
+        for p in dict.fromkeys(p for p in paths if p is not None):
+            if os.path.isabs(p):
+                outside[p] = f"absolute path {p!r}; paths are relative to the image root {base}"
+            elif ".." in p:
+                try:
+                    files[p] = str(schema.path_under(self.image_root, p, "path"))
+                except ValueError as e:
+                    outside[p] = str(e)
+            else:
+                files[p] = os.path.join(base, p)
+        if outside:
+            self.rows("samples", np.array([p in outside for p in paths], bool), name, lambda i: outside[paths[i]])
+        return paths, files
+
+    def check_file_column(self, name: str) -> None:
+        """Paths stay inside the image root; with check_files each distinct file is opened once
+        (:func:`_inspect_file`) and its size, channels and bit depth checked against the row."""
+        t = "samples"
+        paths, files = self.resolve_paths(name)
+        if not self.check_files:
+            return
+        infos = dict(zip(files, _inspect_files(list(files.values()), self.deep, INSPECT_THREADS)))
+        info = [None if p is None else infos.get(p) for p in paths]
+        self.rows(t, np.array([i is not None and i.error is not None for i in info], bool), name,
+                  lambda i: info[i].error)
+        ok = np.array([i is not None and i.error is None for i in info], bool)
+        if not ok.any():
+            return
+        width = np.array([i.width if k else -1 for i, k in zip(info, ok)], np.int64)
+        height = np.array([i.height if k else -1 for i, k in zip(info, ok)], np.int64)
+        mode = np.array([i.mode if k else "" for i, k in zip(info, ok)], object)
+        fmt = np.array([i.format if k else None for i, k in zip(info, ok)], object)
+
+        wcol, hcol = ("depth_width", "depth_height") if name == "depth_path" else ("image_width", "image_height")
+        if self.has(t, wcol, hcol):
+            want_w = self.tables[t].column(wcol).fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64)
+            want_h = self.tables[t].column(hcol).fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64)
+            known = (want_w >= 0) & (want_h >= 0)  # null depth size: nothing to compare with
+            wrong = ok & known & ((width != want_w) | (height != want_h))
+            self.rows(t, wrong, name, lambda i: (
+                f"{info[i].path}: {width[i]}x{height[i]} px but {wcol} x {hcol} say {want_w[i]}x{want_h[i]}"
+            ))
+
+        if name == "image_path":
+            bad = ok & ~np.isin(mode, IMAGE_MODES)
+            self.rows(t, bad, name, lambda i: (
+                f"{info[i].path}: {fmt[i]} of PIL mode {mode[i]!r} is not an 8-bit grey or colour image "
+                f"(modes {', '.join(IMAGE_MODES)}; a 16-bit single-channel file is depth)"
+            ))
+        elif name == "mask_path":
+            bad = ok & ~np.isin(mode, MASK_MODES) & ~((mode == "RGB") & (fmt == "JPEG"))
+            self.rows(t, bad, name, lambda i: (
+                f"{info[i].path}: {fmt[i]} of PIL mode {mode[i]!r} is not a single-channel label mask "
+                f"(modes {', '.join(MASK_MODES)}; RGB only as JPEG)"
+            ))
+        elif name == "depth_path" and self.has(t, "depth_encoding"):
+            encoding = self.values(t, "depth_encoding")
+            for enc, (fits, needs) in DEPTH_MODES.items():
+                rows = np.flatnonzero(ok & (encoding == enc))
+                bad = np.zeros(len(paths), bool)
+                bad[[r for r in rows.tolist() if not fits(mode[r], fmt[r])]] = True
+                self.rows(t, bad, name, lambda i, enc=enc, needs=needs: (
+                    f"{info[i].path}: {fmt[i]} of PIL mode {mode[i]!r}, but depth_encoding {enc!r} needs {needs}"
+                ))
 
     def check_enum(self, table: str, name: str, allowed: tuple[str, ...]) -> None:
         values = self.tables[table].column(name)
@@ -227,10 +400,16 @@ class _Checker:
         self.rows(table, bad, name, lambda i: f"{raw[i]!r} not in {allowed}")
 
     def sample_rows(self, table: str) -> np.ndarray | None:
-        """Row of samples for each row of ``table`` (-1 where the sample_id is unknown)."""
+        """Row of samples for each row of ``table``: -1 where the sample_id is unknown, AMBIGUOUS
+        where several samples share it (that duplicate is reported once, on the samples table; rows
+        joined to it are neither called dangling nor checked against one of its rows' size or K)."""
         if self.sample_index is None or not self.has(table, "sample_id"):
             return None
-        return self.sample_index.get_indexer(self.values(table, "sample_id"))
+        ids = self.values(table, "sample_id")
+        rows = self.sample_index.get_indexer(ids)
+        if self.duplicate_sample_ids is not None and len(self.duplicate_sample_ids):
+            rows[self.duplicate_sample_ids.get_indexer(ids) >= 0] = AMBIGUOUS
+        return rows
 
     def check_instances(self) -> None:
         t = "instances"
@@ -238,10 +417,13 @@ class _Checker:
             return
         srow = self.sample_rows(t)
         if srow is not None:
-            self.rows(t, srow < 0, "sample_id", "sample_id not in the samples table")
+            self.rows(t, srow == -1, "sample_id", "sample_id not in the samples table")
         if self.has(t, "sample_id", "instance_id"):
             keys = pd.DataFrame({"s": self.values(t, "sample_id"), "i": self.values(t, "instance_id")})
-            self.rows(t, keys.duplicated(keep="first").to_numpy(), "instance_id", "duplicate instance_id")
+            dup = keys.duplicated(keep="first").to_numpy()
+            if srow is not None:
+                dup = dup & (srow != AMBIGUOUS)  # two samples under one id each bring their hands 0, 1, ...
+            self.rows(t, dup, "instance_id", "duplicate instance_id")
         for name, allowed in (
             ("hand_side", SIDES),
             ("side_source", schema.SIDE_SOURCES),
@@ -351,7 +533,7 @@ class _Checker:
             return
         srow = self.sample_rows(t)
         if srow is not None:
-            self.rows(t, srow < 0, "sample_id", "sample_id not in the samples table")
+            self.rows(t, srow == -1, "sample_id", "sample_id not in the samples table")
         if self.has(t, "body_id"):
             dup = pd.Series(self.values(t, "body_id")).duplicated(keep="first").to_numpy()
             self.rows(t, dup, "body_id", "duplicate body_id")
@@ -379,11 +561,45 @@ def _fmt(values: np.ndarray) -> str:
 
 
 def validate_dataset(
-    root: str | os.PathLike, *, reproj_tol_px: float = 1.0, check_files: bool = True
+    root: str | os.PathLike, *, reproj_tol_px: float = 1.0, check_files: bool = True, deep: bool = False
 ) -> list[Violation]:
-    """Every way the dataset folder ``root`` departs from the unified format (empty list = valid)."""
-    checker = _Checker(Path(root), reproj_tol_px, check_files)
+    """Every way the dataset folder ``root`` departs from the unified format (empty list = valid).
+
+    Paths in ``image_path`` / ``depth_path`` / ``mask_path`` must stay inside the image root (no
+    absolute or escaping ``..`` path; a manifest ``image_root`` leaving the dataset folder is one
+    manifest violation), checked always. With ``check_files`` (default) every distinct referenced
+    file is opened once; a file that is missing or unreadable, or whose header disagrees with its
+    row, is a violation on that sample and path column naming the file and the reason:
+
+    - size: image and mask are ``image_width`` x ``image_height``; depth is ``depth_width`` x
+      ``depth_height`` where those are set (depth has its own camera, ``K_depth``, so no size rule
+      applies when they are null);
+    - channels / bit depth (PIL mode): the image is 8-bit grey, palette or colour
+      (:data:`IMAGE_MODES`); depth ``uint16_mm`` is 16-bit single-channel and ``rhd_rg8_5m`` 8-bit
+      RGB (``unknown``: anything); a mask is single-channel (:data:`MASK_MODES`; RGB only as JPEG).
+
+    Default (header) mode reads the header with PIL (``Image.open`` is lazy: size, mode, format;
+    no pixel is decoded) and the last :data:`TRAILER_BYTES` bytes for the PNG ``IEND`` chunk / JPEG
+    end-of-image marker. It catches missing, empty and non-image files, files cut inside the
+    header, a PNG / JPEG cut short anywhere (PIL's header read alone passes a PNG cut in the middle
+    of its IDAT data; the missing end marker gives it away), and every size / channel / bit-depth
+    mismatch above. It cannot catch damage that keeps the file's end: bytes overwritten inside
+    the pixel data (a PNG whose IDAT CRC or zlib stream is broken: ``cv2.imread`` refuses it and
+    training fails on that sample), nor truncation of other formats (TIFF, BMP, ...). A PNG / JPEG
+    with more than TRAILER_BYTES of extra bytes after its end marker is reported as truncated.
+
+    ``deep=True`` reads every byte and decodes every file fully, with PIL (``Image.load``) and with
+    ``cv2.imdecode(IMREAD_UNCHANGED)``, the decoder the data loaders use (libpng also verifies
+    chunk CRCs), instead of looking for the end marker. It is about 10x slower. Neither mode sees
+    overwritten bytes in a JPEG's entropy-coded data (JPEG has no checksum; it decodes to wrong
+    pixels). ``deep`` is ignored when ``check_files`` is False.
+
+    Rows of instances / bodies whose ``sample_id`` is shared by several samples are not joined to
+    either sample (the duplicate is reported once on the samples table, naming the rows).
+    """
+    checker = _Checker(Path(root), reproj_tol_px, check_files, deep)
     checker.read_manifest()
+    checker.read_image_root()
     checker.read_tables()
     for table in checker.tables:
         checker.check_columns(table)

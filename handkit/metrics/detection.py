@@ -36,6 +36,21 @@ from torchmetrics.detection import MeanAveragePrecision
 PROTOCOLS = ("coco", "oxford")
 OXFORD_SMALL_HAND_AREA = 1500.0  # px², Mittal et al. 2011: hands up to this area are not evaluated
 
+COCO_IOU_THRESHOLDS: tuple[float, ...] = tuple(
+    np.linspace(0.5, 0.95, int(np.round((0.95 - 0.5) / 0.05)) + 1, endpoint=True).tolist()
+)
+"""COCO IoU thresholds .50:.05:.95 in float64, built exactly as pycocotools' ``Params`` builds them: torchmetrics'
+default (float32 ``torch.linspace``) moves e.g. 0.55 up to 0.55000001, so an IoU of exactly 0.55 (integer boxes)
+would not match there and AP would differ from pycocotools' ``COCOeval``. Index 0 is exactly 0.5, index 5 exactly
+0.75 (the AP50 / AP75 look-ups compare with ``==``)."""
+
+COCO_REC_THRESHOLDS: tuple[float, ...] = tuple(
+    np.linspace(0.0, 1.00, int(np.round((1.00 - 0.0) / 0.01)) + 1, endpoint=True).tolist()
+)
+"""COCO's 101 recall thresholds 0:.01:1 in float64, built exactly as pycocotools' ``Params`` builds them: with
+torchmetrics' float32 default a recall landing exactly on a threshold (e.g. 7 of 100 or 20 hands found) is counted
+differently from pycocotools' ``COCOeval``."""
+
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """IoU of (N, 4) and (M, 4) xyxy boxes (continuous px, no +1) -> (N, M)."""
@@ -111,8 +126,20 @@ def _as_array(x, name: str, shape_tail: tuple[int, ...], dtype) -> np.ndarray:
     return a
 
 
-def _coco_metric(**kwargs) -> MeanAveragePrecision:
-    return MeanAveragePrecision(box_format="xyxy", iou_type="bbox", backend="faster_coco_eval", **kwargs)
+def _coco_metric(
+    class_metrics: bool = False, iou_thresholds: tuple[float, ...] = COCO_IOU_THRESHOLDS
+) -> MeanAveragePrecision:
+    """The one place a COCO AP evaluator is built: always with pycocotools' float64 IoU and recall thresholds
+    (torchmetrics takes them as lists of python floats and hands them to faster_coco_eval's ``params`` as float64
+    arrays unchanged)."""
+    return MeanAveragePrecision(
+        box_format="xyxy",
+        iou_type="bbox",
+        backend="faster_coco_eval",
+        iou_thresholds=list(iou_thresholds),
+        rec_thresholds=list(COCO_REC_THRESHOLDS),
+        class_metrics=class_metrics,
+    )
 
 
 def _per_class(result: dict, key: str = "map_per_class") -> dict[int, float]:
@@ -154,7 +181,7 @@ class DetectionEvaluator:
     def reset(self) -> None:
         self._hand = _coco_metric()
         self._sides = _coco_metric(class_metrics=True)
-        self._sides50 = _coco_metric(class_metrics=True, iou_thresholds=[0.5])
+        self._sides50 = _coco_metric(class_metrics=True, iou_thresholds=COCO_IOU_THRESHOLDS[:1])  # 0.5 only
         self._voc: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._num_gt = 0
         self._num_ignored = 0
@@ -188,7 +215,9 @@ class DetectionEvaluator:
         self._num_ignored += int(ign.sum())
         self._voc.append((pb, sc, gb, ign))
 
-        def t(a, dtype=torch.float32):
+        # float64 boxes and scores, as pycocotools sees them: float32 would merge scores closer than 6e-8
+        # (a different ranking) and shift non-integer box edges
+        def t(a, dtype=torch.float64):
             return torch.as_tensor(a, dtype=dtype)
 
         self._hand.update(
