@@ -84,4 +84,12 @@ def test_train_resume_eval_report(tmp_path, synth_crops):
     assert (rep / "pose3d_ablation.tex").read_text().startswith("\\begin{table}")
     rows = (rep / "pose3d_ablation.csv").read_text().splitlines()
     assert len(rows) == 1 + 3  # header, two runs, mean pose
+    assert "ours: AUC 20-50mm (test split)" in rows[0] and "paper A Fig. 9: 3D PCK (FreiHAND" in rows[0]
+    assert "row order by our AUC 20-50mm vs the paper's Fig. 9 3D PCK" in md and 'alignment="root_scale"' in md
+    # the checkpoint re-scored with one protocol key overridden: refused beside the run (the alignment differs,
+    # whatever the protocol's name says)
+    over = ["ablation", str(runs["pose3d_full"]), str(tmp_path / "eval_procrustes"), "--out", str(tmp_path / "rep2")]
+    assert report_main(over) == 2 and not (tmp_path / "rep2").exists()
+    # the same protocol re-scored on the test split shares a table with the run
+    assert report_main(["ablation", str(runs["pose3d_full"]), str(tmp_path / "eval_test"), "--out", str(tmp_path / "rep3")]) == 0
     json.dumps(rec)

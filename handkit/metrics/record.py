@@ -45,13 +45,39 @@ def write_metrics(folder: str | os.PathLike, record: dict[str, Any]) -> Path:
 
 
 def read_metrics(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a metrics file (or the one inside a run folder); raises naming the file on a bad record."""
+    """Read a metrics file (or the one inside a run folder).
+
+    Raises ``FileNotFoundError`` / ``OSError`` naming the file when it cannot be read, and
+    ``ValueError`` naming it when it is not a handkit metrics record: not UTF-8 text, not valid
+    JSON (e.g. truncated), not a JSON object, no or another ``format``, another ``version``, or no
+    ``metrics`` object. Every message is one line that starts with the file's path.
+    """
     path = Path(path)
     if path.is_dir():
         path = path / METRICS_FILE
-    record = json.loads(path.read_text())
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"{path}: no such file") from e
+    except OSError as e:
+        raise OSError(f"{path}: cannot read the metrics file ({e.strerror or e})") from e
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: not UTF-8 text (byte {e.start}: {e.reason}); not a handkit metrics file") from e
+    try:
+        record = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e}); the file is truncated or corrupted") from e
+    if not isinstance(record, dict):
+        raise ValueError(  # noqa: TRY004 - a bad file, not a bad argument: one error type for callers
+            f"{path}: not a handkit metrics file (the JSON is a {type(record).__name__}, not an object)")
+    if "format" not in record:
+        raise ValueError(f"{path}: not a handkit metrics file (no 'format' field)")
     if record.get("format") != METRICS_FORMAT:
         raise ValueError(f"{path}: not a handkit metrics file (format={record.get('format')!r})")
     if record.get("version") != METRICS_VERSION:
         raise ValueError(f"{path}: metrics version {record.get('version')} != {METRICS_VERSION}")
+    if not isinstance(record.get("metrics"), dict):
+        raise ValueError(f"{path}: metrics record has no 'metrics' object")  # noqa: TRY004
     return record

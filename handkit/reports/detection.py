@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from handkit.outputs import OutputError, atomic_output_file
 from handkit.reports.paper_numbers import (
     DETECTOR_EXPERIMENTS,
     DETECTOR_ROWS,
@@ -27,60 +28,84 @@ from handkit.reports.paper_numbers import (
     FUSION_LABELS,
     OXFORD_AP,
 )
-from handkit.reports.tables import write_table
+from handkit.reports.plots import REPORT_TOOL
+from handkit.reports.tables import (
+    common_protocol,
+    ordering_note,
+    protocol_note,
+    select_runs,
+    skipped_note,
+    write_table,
+)
 
 #: the figure :class:`handkit.tasks.detection.DetectionTask` writes into each run folder
 EXAMPLES_FILE = "detections_test.png"
+#: the experiment of the RGB-D input sweep (paper B Table V)
+FUSION_EXPERIMENT = "det_fusion"
 
 
-def _detection_records(records: list[dict[str, Any]], stage: str) -> list[dict[str, Any]]:
-    """The detection runs, checked to hold ``stage`` and to share one evaluation protocol."""
-    runs = [r for r in records if r.get("task") == "DetectionTask"]
-    if not runs:
-        raise ValueError("no detection runs (task DetectionTask) among the given metrics files")
-    protocols = {r.get("protocol", {}).get("name") for r in runs}
-    if len(protocols) > 1:
-        raise ValueError(f"runs were scored by different protocols {sorted(map(str, protocols))}; report them separately")
-    for r in runs:
-        if stage not in r["metrics"]:
-            raise ValueError(f"{r['run_dir']}: metrics file has no {stage!r} stage")
-    return runs
+def _detection_runs(records: list[dict[str, Any]], table: str, stage: str,
+                    accept=None) -> tuple[list[dict[str, Any]], list[tuple[str, str]], dict[str, Any]]:
+    """The detection runs holding ``stage`` (others skipped with a warning), the skipped
+    ``(file, reason)`` and the one evaluation protocol they share (every recorded key is compared:
+    :func:`handkit.reports.tables.common_protocol` refuses a mix)."""
+    runs, skipped = select_runs(records, table, "DetectionTask", stage, accept=accept)
+    return runs, skipped, common_protocol(runs, table)
 
 
 #: registered detector name -> the papers' row name
 MODEL_ROWS = {"centernet": "CenterNet", "handdetnet": "HandDetNet", "duhandlocnet": "DuHandLocNet"}
 
 
+def _fusion(rec: dict[str, Any]) -> Any:
+    return ((rec.get("summary") or {}).get("data") or {}).get("fusion")
+
+
 def _model_label(rec: dict[str, Any]) -> str:
     exp = rec.get("experiment") or ""
-    name = rec.get("summary", {}).get("model", {}).get("name")
+    name = ((rec.get("summary") or {}).get("model") or {}).get("name")
     base = DETECTOR_EXPERIMENTS.get(exp.removesuffix("_sides").removesuffix("_nobio"), MODEL_ROWS.get(name, exp))
     if exp.endswith("_sides"):
         base += " (2 classes L/R)"
     if exp.endswith("_nobio"):
         base += " (no L_b)"
+    fusion = _fusion(rec)
+    if fusion in FUSION_LABELS and fusion != "rgb":  # not the papers' RGB input: say which
+        base += f" ({FUSION_LABELS[fusion]} input)"
     return base
 
 
 def _data_label(rec: dict[str, Any]) -> str:
-    return Path(rec.get("dataset", "")).name
+    return Path(str(rec.get("dataset", ""))).name
+
+
+def _num(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, (int, float)) else str(v)
+
+
+def _total(records: list[dict[str, Any]]) -> int:
+    return len(records) + len(getattr(records, "skipped", []))
 
 
 def _notes(runs: list[dict[str, Any]], stage: str, paper: str) -> list[str]:
-    protocol = runs[0].get("protocol", {})
     threads = sorted({int(r.get("speed", {}).get("threads", 0)) for r in runs if r.get("speed")})
     return [
-        f"ours: {stage} split; protocol `{protocol.get('name')}` (COCO AP through torchmetrics + faster_coco_eval, "
-        "side-agnostic 'hand' AP unless a column says left / right).",
-        f"ours frames/s: eager PyTorch, batch 1, forward + max-pool decoding, on {threads or '?'} CPU thread(s) "
-        "of the machine that trained the run; benchmarks/bench_detection_speed.py compares execution paths.",
+        (f"ours: {stage} split of the dataset named in the row; COCO AP@[.50:.95], AP@.5, AP@.75 through "
+         "torchmetrics + faster_coco_eval (VOC AP@.5 as in the Egohands paper), side-agnostic 'hand' AP unless a "
+         "column says left / right; scored under the protocol below."),
+        protocol_note(runs),
+        (f"ours frames/s: eager PyTorch, batch 1, forward + max-pool decoding, on {threads or '?'} CPU thread(s) "
+         "of the machine that trained the run; benchmarks/bench_detection_speed.py compares execution paths."),
         f"paper: {paper}; compare the ordering of rows, not absolute values, unless the data and preset match.",
-        "runs: " + ", ".join(f"`{r['run_dir']}`" for r in runs),
     ]
 
 
-def _examples_figure(runs: list[dict[str, Any]], out: Path, labels: list[str]) -> Path | None:
-    """Stack the runs' test figures (one row each, with its label) into ``out``."""
+def _tail(runs: list[dict[str, Any]], skipped: list[tuple[str, str]], records: list[dict[str, Any]]) -> list[str]:
+    return [*skipped_note(skipped, _total(records)), "runs: " + ", ".join(f"`{r['run_dir']}`" for r in runs)]
+
+
+def _examples_figure(runs: list[dict[str, Any]], out: Path, labels: list[str], force: bool = False) -> Path | None:
+    """Stack the runs' test figures (one row each, with its label) into ``out`` (through the output guard)."""
     rows = []
     for rec, label in zip(runs, labels):
         path = Path(rec["run_dir"]) / EXAMPLES_FILE
@@ -94,95 +119,136 @@ def _examples_figure(runs: list[dict[str, Any]], out: Path, labels: list[str]) -
         return None
     width = max(r.shape[1] for r in rows)
     rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0)), constant_values=255) for r in rows]
-    cv2.imwrite(str(out), np.vstack(rows))
+    with atomic_output_file(out, REPORT_TOOL, force=force) as tmp:  # tmp keeps the suffix: cv2 picks PNG from it
+        if not cv2.imwrite(str(tmp), np.vstack(rows)):
+            raise OutputError(f"{out}: OpenCV could not write the image")
     return out
 
 
-def _finish(paths: list[Path], runs: list[dict[str, Any]], out_dir: Path, name: str, labels: list[str]) -> list[Path]:
-    fig = _examples_figure(runs, out_dir / f"{name}_examples.png", labels)
+def _finish(paths: list[Path], runs: list[dict[str, Any]], out_dir: Path, name: str, labels: list[str],
+            force: bool) -> list[Path]:
+    fig = _examples_figure(runs, out_dir / f"{name}_examples.png", labels, force)
     return paths + ([fig] if fig else [])
 
 
-def detection_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "test") -> list[Path]:
+def detection_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "test", force: bool = False) -> list[Path]:
     """Paper A Table 1 / paper B Tables III-IV: the papers' detector rows (Egohands and Oxford AP,
-    frames/s), then one row per run of ours (AP@[.50:.95], AP@.5, AP@.75, VOC AP@.5, frames/s)."""
-    runs = _detection_records(records, stage)
+    frames/s), then one row per detection run of ours (AP@[.50:.95], AP@.5, AP@.75, VOC AP@.5,
+    frames/s) in separate columns; other tasks are skipped, different protocols refused."""
+    runs, skipped, protocol = _detection_runs(records, "detection", stage)
+    paper_ego, paper_ox = "paper: Egohands AP@[.50:.95]", "paper: Oxford AP@[.50:.95]"
+    paper_fps = "paper: frames/s (2x TITAN RTX)"
+    ours = {"hand_ap": f"ours: AP@[.50:.95] ({stage} split)", "hand_ap50": f"ours: AP@.5 ({stage} split)",
+            "hand_ap75": f"ours: AP@.75 ({stage} split)", "hand_voc_ap50": f"ours: VOC AP@.5 ({stage} split)"}
+    ours_fps = "ours: frames/s (CPU, batch 1)"
     rows = [
-        {"model": name, "source": "paper", "data": "Egohands / Oxford", "AP": EGOHANDS_AP.get(name),
-         "AP (Oxford)": OXFORD_AP.get(name), "frames/s": EGOHANDS_FPS.get(name)}
+        {"model": name, "source": "paper", "data": "Egohands / Oxford", paper_ego: EGOHANDS_AP.get(name),
+         paper_ox: OXFORD_AP.get(name), paper_fps: EGOHANDS_FPS.get(name)}
         for name in DETECTOR_ROWS
     ]
     order = list(DETECTOR_EXPERIMENTS)
-    runs = sorted(runs, key=lambda r: (order.index(r["experiment"]) if r["experiment"] in order else len(order), r["run_dir"]))
+    runs = sorted(runs, key=lambda r: (order.index(r["experiment"]) if r["experiment"] in order else len(order),
+                                       str(r["run_dir"])))
     labels = [_model_label(r) for r in runs]
     for rec, label in zip(runs, labels):
-        m = rec["metrics"][stage]
-        rows.append({
-            "model": label, "source": "ours", "data": _data_label(rec), "AP": m.get("hand_ap"),
-            "AP50": m.get("hand_ap50"), "AP75": m.get("hand_ap75"), "VOC AP50": m.get("hand_voc_ap50"),
-            "frames/s": rec.get("speed", {}).get("fps_batch1"), "steps": rec["summary"].get("global_step"),
-            "params (M)": rec["summary"].get("parameters", 0) / 1e6,
-        })
-    df = pd.DataFrame(rows, columns=["model", "source", "data", "AP", "AP (Oxford)", "AP50", "AP75", "VOC AP50",
-                                     "frames/s", "steps", "params (M)"]).astype({"steps": "Int64"})
+        m, params = rec["metrics"][stage], rec["summary"].get("parameters")
+        rows.append({"model": label, "source": "ours", "data": _data_label(rec),
+                     **{col: m.get(key) for key, col in ours.items()},
+                     ours_fps: (rec.get("speed") or {}).get("fps_batch1"), "steps": rec["summary"].get("global_step"),
+                     "params (M)": None if params is None else params / 1e6})
+    columns = ["model", "source", "data", paper_ego, paper_ox, paper_fps, *ours.values(), ours_fps, "steps", "params (M)"]
+    df = pd.DataFrame(rows, columns=columns).astype({"steps": "Int64"})
+    oxford = protocol.get("protocol") == "oxford"
+    paper_ap = OXFORD_AP if oxford else EGOHANDS_AP
     notes = _notes(runs, stage, "paper A Table 1 = paper B Table III (Egohands AP@[.50:.95], frames/s on 2x TITAN RTX) "
                    "and Table IV (Oxford AP@[.50:.95])")
-    paths = write_table(df, out_dir, "detection", "Hand detection (paper A Table 1, paper B Tables III-IV)", notes)
-    return _finish(paths, runs, out_dir, "detection", labels)
+    notes.append(ordering_note(f"our AP@[.50:.95] vs the paper's {'Oxford' if oxford else 'Egohands'} AP@[.50:.95] "
+                               "(our rows that are one of the papers' detectors)",
+                               [(label, rec["metrics"][stage].get("hand_ap"), paper_ap.get(label))
+                                for rec, label in zip(runs, labels)]))
+    notes += _tail(runs, skipped, records)
+    paths = write_table(df, out_dir, "detection", "Hand detection (paper A Table 1, paper B Tables III-IV)", notes,
+                        force=force)
+    return _finish(paths, runs, out_dir, "detection", labels, force)
 
 
-def _assigns_sides(rec: dict[str, Any]) -> bool:
-    """A run whose detector gives each hand a side: DuHandLocNet (body FK) or two classes left / right."""
-    summary = rec.get("summary", {})
-    return summary.get("model", {}).get("name") == "duhandlocnet" or summary.get("data", {}).get("classes") == "sides"
+def _assigns_sides(rec: dict[str, Any]) -> str | None:
+    """None for a run whose detector gives each hand a side (DuHandLocNet's body FK, or two classes
+    left / right), else why it is left out of the sides table."""
+    summary = rec.get("summary") or {}
+    if (summary.get("model") or {}).get("name") == "duhandlocnet" or (summary.get("data") or {}).get("classes") == "sides":
+        return None
+    return "assigns no side (neither DuHandLocNet nor data.classes=sides)"
 
 
-def detection_sides_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "test") -> list[Path]:
+def detection_sides_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "test",
+                          force: bool = False) -> list[Path]:
     """Paper A Table 2: AP@0.5 of left hands, right hands and side-agnostic hands per run that assigns
-    sides (one-class detectors without a body network are left out), beside DuHandLocNet's DualHands
-    figures."""
-    runs = [r for r in _detection_records(records, stage) if _assigns_sides(r)]
-    if not runs:
-        raise ValueError("no run assigns sides (DuHandLocNet or data.classes=sides) among the given metrics files")
+    sides (one-class detectors without a body network are skipped), beside DuHandLocNet's DualHands
+    figures in their own columns."""
+    runs, skipped, _ = _detection_runs(records, "detection_sides", stage, accept=_assigns_sides)
     labels = [_model_label(r) for r in runs]
-    rows = [{"model": "DuHandLocNet", "source": "paper (DualHands)", "left AP50": DUALHANDS_AP50["left"],
-             "right AP50": DUALHANDS_AP50["right"], "hand AP50": DUALHANDS_AP50["hand"]}]
+    sides = ("left", "right", "hand")
+    paper = {s: f"paper A Table 2: {s} AP@.5 (DualHands)" for s in sides}
+    ours50 = {s: f"ours: {s} AP@.5 ({stage} split)" for s in sides}
+    ours = {s: f"ours: {s} AP@[.50:.95] ({stage} split)" for s in sides}
+    rows = [{"model": "DuHandLocNet", "source": "paper", "data": "DualHands",
+             **{paper[s]: DUALHANDS_AP50[s] for s in sides}}]
     for rec, label in zip(runs, labels):
         m = rec["metrics"][stage]
-        rows.append({"model": label, "source": f"ours ({_data_label(rec)})", "left AP50": m.get("left_ap50"),
-                     "right AP50": m.get("right_ap50"), "hand AP50": m.get("hand_ap50"),
-                     "left AP": m.get("left_ap"), "right AP": m.get("right_ap"), "hand AP": m.get("hand_ap")})
-    df = pd.DataFrame(rows)
+        rows.append({"model": label, "source": "ours", "data": _data_label(rec),
+                     **{ours50[s]: m.get(f"{s}_ap50") for s in sides}, **{ours[s]: m.get(f"{s}_ap") for s in sides}})
+    df = pd.DataFrame(rows, columns=["model", "source", "data", *paper.values(), *ours50.values(), *ours.values()])
     notes = _notes(runs, stage, "paper A Table 2 (DuHandLocNet on DualHands)") + [
-        "left / right AP: a detection counts for a side when its assigned side (body FK point within the gate, "
-        "else the class head) is that side; detectors without a side (one class, no body) are not listed.",
+        ("left / right AP: a detection counts for a side when its assigned side (body FK point within the gate, "
+         "else the class head) is that side; detectors without a side (one class, no body) are not listed."),
     ]
-    paths = write_table(df, out_dir, "detection_sides", "Left / right hand AP@0.5 (paper A Table 2)", notes)
-    return _finish(paths, runs, out_dir, "detection_sides", labels)
+    notes += [ordering_note(f"left / right / hand AP@.5 of our {label} (`{rec['run_dir']}`) vs the paper's "
+                            "DuHandLocNet on DualHands",
+                            [(s, rec["metrics"][stage].get(f"{s}_ap50"), DUALHANDS_AP50[s]) for s in sides],
+                            subject="column order")
+              for rec, label in zip(runs, labels)]
+    notes += _tail(runs, skipped, records)
+    paths = write_table(df, out_dir, "detection_sides", "Left / right hand AP@0.5 (paper A Table 2)", notes, force=force)
+    return _finish(paths, runs, out_dir, "detection_sides", labels, force)
 
 
-def fusion_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "test") -> list[Path]:
-    """Paper B Table V: one row per RGB-D input variant (the run's ``data.fusion``), ours beside the
-    paper's 3MHand AP@[.50:.95] / AP@.5 / AP@.75."""
-    runs = _detection_records(records, stage)
+def _fusion_run(rec: dict[str, Any]) -> str | None:
+    """None for a fusion run (experiment det_fusion, or a depth / fused input variant), else why not."""
+    fusion = _fusion(rec)
+    if fusion not in FUSION_AP:
+        return f"no known data.fusion input ({fusion!r}; one of {', '.join(FUSION_AP)})"
+    if rec.get("experiment") != FUSION_EXPERIMENT and fusion == "rgb":
+        return (f"not a fusion run (experiment {rec.get('experiment')!r} on the RGB input; fusion runs are "
+                f"experiment={FUSION_EXPERIMENT} or a depth / fused input)")
+    return None
+
+
+def fusion_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "test", force: bool = False) -> list[Path]:
+    """Paper B Table V: one row per RGB-D input variant (the run's ``data.fusion``) of the fusion runs
+    (others skipped), ours beside the paper's 3MHand AP@[.50:.95] / AP@.5 / AP@.75."""
+    runs, skipped, _ = _detection_runs(records, "fusion", stage, accept=_fusion_run)
     order = list(FUSION_AP)
-    fusion = {r["run_dir"]: r["summary"].get("data", {}).get("fusion") for r in runs}
-    missing = [d for d, f in fusion.items() if f not in FUSION_AP]
-    if missing:
-        raise ValueError(f"runs without a known data.fusion ({sorted(FUSION_AP)}): {missing}")
-    runs = sorted(runs, key=lambda r: order.index(fusion[r["run_dir"]]))
-    labels = [FUSION_LABELS[fusion[r["run_dir"]]] for r in runs]
+    runs = sorted(runs, key=lambda r: (order.index(_fusion(r)), str(r["run_dir"])))
+    labels = [FUSION_LABELS[_fusion(r)] for r in runs]
+    keys = {"hand_ap": "AP@[.50:.95]", "hand_ap50": "AP@.5", "hand_ap75": "AP@.75"}
+    ours = {k: f"ours: {v} ({stage} split)" for k, v in keys.items()}
+    paper = {k: f"paper B Table V: {v} (3MHand)" for k, v in keys.items()}
     rows = []
     for rec, label in zip(runs, labels):
         m = rec["metrics"][stage]
-        paper = FUSION_AP[fusion[rec["run_dir"]]]
-        rows.append({"input": label, "model": _model_label(rec), "AP (ours)": m.get("hand_ap"),
-                     "AP50 (ours)": m.get("hand_ap50"), "AP75 (ours)": m.get("hand_ap75"),
-                     "AP (paper)": paper[0], "AP50 (paper)": paper[1], "AP75 (paper)": paper[2]})
-    df = pd.DataFrame(rows)
-    ranges = sorted({(r["summary"]["data"].get("d_min"), r["summary"]["data"].get("d_max")) for r in runs}, key=str)
+        rows.append({"input": label, "model": _model_label(rec), "data (ours)": _data_label(rec),
+                     **{ours[k]: m.get(k) for k in keys},
+                     **{paper[k]: v for k, v in zip(keys, FUSION_AP[_fusion(rec)])}})
+    df = pd.DataFrame(rows, columns=["input", "model", "data (ours)", *ours.values(), *paper.values()])
+    data = [r["summary"].get("data") or {} for r in runs]
+    ranges = sorted({(d.get("d_min"), d.get("d_max")) for d in data}, key=str)
     notes = _notes(runs, stage, "paper B Table V (HandDetNet on 3MHand)") + [
-        f"depth working range (mm): {', '.join(f'{a:g}-{b:g}' for a, b in ranges)}; near = bright (SPEC §3).",
+        "depth working range (mm): " + ", ".join(f"{_num(a)}-{_num(b)}" for a, b in ranges) + "; near = bright (SPEC §3).",
+        ordering_note("our AP@[.50:.95] vs the paper's 3MHand AP@[.50:.95] (one row per input)",
+                      [(label, rec["metrics"][stage].get("hand_ap"), FUSION_AP[_fusion(rec)][0])
+                       for rec, label in zip(runs, labels)]),
     ]
-    paths = write_table(df, out_dir, "fusion", "RGB-D early fusion (paper B Table V)", notes)
-    return _finish(paths, runs, out_dir, "fusion", labels)
+    notes += _tail(runs, skipped, records)
+    paths = write_table(df, out_dir, "fusion", "RGB-D early fusion (paper B Table V)", notes, force=force)
+    return _finish(paths, runs, out_dir, "fusion", labels, force)

@@ -9,8 +9,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from handkit.outputs import atomic_output_file
 
-def plot_pck_curves(curves: dict[str, dict[str, list[float]]], out: Path, title: str) -> Path:
+REPORT_TOOL = "handkit-report"
+
+
+def save_figure(fig: plt.Figure, out: Path, force: bool = False) -> Path:
+    """Write ``fig`` to ``out`` through the output guard (handkit.outputs) and close it."""
+    try:
+        with atomic_output_file(out, REPORT_TOOL, force=force) as tmp:
+            fig.savefig(tmp)
+    finally:
+        plt.close(fig)
+    return Path(out)
+
+
+def plot_pck_curves(curves: dict[str, dict[str, list[float]]], out: Path, title: str, force: bool = False) -> Path:
     """One 3D PCK curve per label: ``curves[label] = {"thresholds_mm": [...], "pck_curve": [...]}``."""
     fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=120)
     for label, c in curves.items():
@@ -23,7 +37,4 @@ def plot_pck_curves(curves: dict[str, dict[str, list[float]]], out: Path, title:
     ax.set_title(title)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, force)

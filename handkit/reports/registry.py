@@ -1,4 +1,8 @@
-"""``handkit-report KIND``: the table builders by name. Each is ``fn(records, out_dir, stage=...) -> paths``."""
+"""``handkit-report KIND``: the table builders by name.
+
+Each is ``fn(records, out_dir, stage=..., force=False) -> paths`` (teleop: ``mix_benchmarks=``
+instead of ``stage=``); ``force`` lets it overwrite report files that no handkit tool wrote.
+"""
 
 from __future__ import annotations
 

@@ -55,7 +55,9 @@ def test_eval_with_detection_protocols(fusion_runs, synth_scenes, tmp_path, prot
     # the 128 px synthetic hands span about 60-1300 px^2: the Oxford rule scaled to 500 px^2
     extra = ["protocol.small_hand_area=500", "split=val"] if protocol == "oxford" else ["split=val"]
     rec = evaluate(compose_config("eval", [f"ckpt_path={ckpt}", f"protocol={protocol}", *extra], tmp_path))
-    assert rec["protocol"]["name"] == name and rec["protocol"]["protocol"] == ("oxford" if protocol == "oxford" else "coco")
+    # handkit-eval records keys set beside a named protocol in its name (oxford: small_hand_area=500)
+    assert rec["protocol"]["name"].startswith(name) and rec["protocol"]["protocol"] == ("oxford" if protocol == "oxford" else "coco")
+    assert ("small_hand_area=500" in rec["protocol"]["name"]) == (protocol == "oxford")
     m = read_metrics(tmp_path)["metrics"]["val"]
     boxes = read_dataset(synth_scenes).array("instances", "bbox_xyxy")
     split = read_dataset(synth_scenes).samples.to_pandas().set_index("sample_id")["split"]
@@ -72,9 +74,15 @@ def test_reports_build_the_detection_tables(fusion_runs, tmp_path):
     assert report_main(["detection", *runs, "--out", str(out)]) == 0
     md = (out / "detection.md").read_text()
     assert "HandDetNet" in md and "DuHandLocNet" in md and "0.798" in md  # paper row beside ours
+    assert "paper: Egohands AP@[.50:.95]" in md and "ours: AP@[.50:.95] (test split)" in md
+    assert "row order by our AP@[.50:.95] vs the paper's Egohands AP@[.50:.95]" in md and 'top_k=100' in md
     assert (out / "detection_examples.png").is_file()
     assert report_main(["detection_sides", str(fusion_runs["duhandlocnet"]), "--out", str(out)]) == 0
     assert "0.984" in (out / "detection_sides.md").read_text()
     assert report_main(["fusion", str(fusion_runs["fusion3"]), str(fusion_runs["rgb"]), "--out", str(out)]) == 0
     fusion = (out / "fusion.md").read_text()
     assert "0.745" in fusion and fusion.index("| RGB ") < fusion.index("| Fusion 3 (HSV, V = D)")  # paper order
+    assert "paper B Table V: AP@[.50:.95] (3MHand)" in fusion and "row order by our AP@[.50:.95]" in fusion
+    # all three runs given: the DuHandLocNet run is no fusion run, skipped and counted
+    assert report_main(["fusion", *runs, "--out", str(out)]) == 0
+    assert "skipped 1 of 3 metrics file(s)" in (out / "fusion.md").read_text()
