@@ -163,8 +163,8 @@ def _add_convert(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("convert", help="convert a raw dataset into the unified format (resumable)")
     p.add_argument("name", choices=sorted(CONVERTERS),
-                   help="dataset converter (rhd unpickles the published annotation pickles with a restricted "
-                   "unpickler that refuses any class or function)")
+                   help="dataset converter (rhd has to unpickle the published annotation pickles: its "
+                   "unpickler admits only numpy arrays and plain values, and refuses any other class or function)")
     p.add_argument("--src", required=True, help="raw dataset root, as published")
     p.add_argument("--out", required=True, help="output dataset folder")
     p.add_argument("--split", action="append", default=None, help="split(s) to convert (default: all)")

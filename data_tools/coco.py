@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from handkit.data import schema
+from handkit.outputs import atomic_output_file
 from handkit.skeleton import HAND_BONES, HAND_JOINT_NAMES, NUM_HAND_JOINTS, SIDES
 
 SIDE_MODES = ("category", "attribute")
@@ -52,8 +53,10 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def export_coco(root: str | os.PathLike, out: str | os.PathLike, side_mode: str = "category") -> dict[str, int]:
-    """Write ``out`` (COCO JSON) from the dataset at ``root``; returns counts."""
+def export_coco(root: str | os.PathLike, out: str | os.PathLike, side_mode: str = "category",
+                force: bool = False) -> dict[str, int]:
+    """Write ``out`` (COCO JSON) from the dataset at ``root``; returns counts. ``out`` may overwrite
+    only a file a handkit tool wrote (``force``: any file) and never lies inside the dataset or its images."""
     if side_mode not in SIDE_MODES:
         raise ValueError(f"side_mode must be one of {SIDE_MODES}, got {side_mode!r}")
     ds = schema.read_dataset(root)
@@ -98,11 +101,8 @@ def export_coco(root: str | os.PathLike, out: str | os.PathLike, side_mode: str 
         "annotations": anns,
         "categories": _categories(side_mode),
     }
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(coco))
-    tmp.replace(out)
+    with atomic_output_file(out, "handkit-data export-coco", inputs=[root, ds.image_root], force=force) as tmp:
+        tmp.write_text(json.dumps(coco), encoding="utf-8")
     return {"images": len(images), "annotations": len(anns)}
 
 
@@ -112,37 +112,148 @@ def _need(d: dict, key: str, where: str) -> Any:
     return d[key]
 
 
-def import_coco(path: str | os.PathLike, out: str | os.PathLike, image_root: str | None = None) -> dict[str, int]:
+def _kind(v: Any) -> str:
+    """How a JSON value reads in a message."""
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, list):
+        return f"a list of {len(v)}"
+    return {dict: "an object", str: "a string", int: "a number", float: "a number"}.get(type(v), type(v).__name__)
+
+
+def _read_json(path: Path) -> Any:
+    """The parsed UTF-8 JSON file ``path`` (a leading BOM is allowed); ValueError naming the file otherwise."""
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: not UTF-8 text (invalid byte at offset {e.start}); COCO files are UTF-8 JSON") from e
+    try:
+        return json.loads(text)
+    except ValueError as e:  # JSONDecodeError, or an integer literal past Python's digit limit
+        raise ValueError(f"{path}: invalid JSON ({e})") from e
+    except RecursionError as e:
+        raise ValueError(f"{path}: invalid JSON (nested too deeply)") from e
+
+
+# A malformed file is a ValueError (the CLI reports those as errors), also for a value of the wrong type.
+def _object(v: Any, where: str) -> dict:
+    if isinstance(v, dict):
+        return v
+    raise ValueError(f"{where}: is {_kind(v)}, expected an object")
+
+
+def _list(v: Any, where: str) -> list:
+    if isinstance(v, list):
+        return v
+    raise ValueError(f"{where}: is {_kind(v)}, expected a list")
+
+
+def _id(d: dict, key: str, where: str) -> int | str:
+    """A COCO id (an int; a string is accepted too) from field ``key``."""
+    v = _need(d, key, where)
+    if isinstance(v, (int, str)) and not isinstance(v, bool):
+        return v
+    raise ValueError(f"{where}: field {key!r} is {_kind(v)}, expected an integer id")
+
+
+def _numbers(d: dict, key: str, n: int, where: str) -> np.ndarray:
+    """Field ``key``: a list of exactly ``n`` finite numbers, as float64."""
+    v = _need(d, key, where)
+    if not isinstance(v, list) or len(v) != n:
+        raise ValueError(f"{where}: field {key!r} is {_kind(v)}, expected a list of {n} numbers")
+    bad = next((k for k, x in enumerate(v) if isinstance(x, bool) or not isinstance(x, (int, float))), None)
+    if bad is not None:
+        raise ValueError(f"{where}: field {key!r}: entry {bad} is {_kind(v[bad])}, expected a number")
+    try:
+        a = np.asarray(v, np.float64)
+    except OverflowError as e:
+        raise ValueError(f"{where}: field {key!r}: number out of range ({e})") from e
+    if not np.isfinite(a).all():
+        raise ValueError(f"{where}: field {key!r} contains NaN or inf")
+    return a
+
+
+def _size(d: dict, key: str, where: str) -> int:
+    v = _need(d, key, where)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (isinstance(v, float) and not v.is_integer()) or v <= 0:
+        raise ValueError(f"{where}: field {key!r} is {v!r}, expected a positive integer")
+    return int(v)
+
+
+def _relpath(v: Any, key: str, where: str) -> str:
+    """An image-relative path from the file: a non-empty string that stays under the image root."""
+    if not isinstance(v, str) or not v:
+        raise ValueError(f"{where}: field {key!r} is {_kind(v) if v != '' else 'empty'}, expected a relative path")
+    try:
+        schema.path_under(Path("/image_root"), v, f"{where}: field {key!r}:")
+    except ValueError as e:
+        raise ValueError(f"{where}: field {key!r} {v!r} is not a path under the image root (absolute or '..' "
+                         "paths are refused)") from e
+    return v
+
+
+def import_coco(path: str | os.PathLike, out: str | os.PathLike, image_root: str | None = None,
+                force: bool = False) -> dict[str, int]:
     """Build a unified dataset at ``out`` from COCO JSON ``path`` (a handkit export or a labelling
-    tool's file in the same layout). ``image_root`` defaults to the exporting manifest's."""
+    tool's file in the same layout). ``image_root`` defaults to the exporting manifest's.
+
+    A malformed file is a ValueError naming the file and the entry (``images[i]`` /
+    ``annotations[i]``) and field: not UTF-8 JSON, a missing or wrong-typed field, a repeated image id,
+    an annotation whose ``image_id`` is no image's, ``bbox`` / ``keypoints`` of the wrong length, and an
+    image path (``file_name``, ``depth_path``, ``mask_path``) that is absolute or climbs out of the
+    image root with ``..``."""
     path = Path(path)
-    coco = json.loads(path.read_text())
-    manifest_in = coco.get("handkit_manifest", {})
-    cats = {c["id"]: c["name"] for c in _need(coco, "categories", str(path))}
-    samples, by_image = [], {}
-    for i, img in enumerate(_need(coco, "images", str(path))):
+    coco = _object(_read_json(path), str(path))
+    manifest_in = _object(coco.get("handkit_manifest", {}), f"{path}: field 'handkit_manifest'")
+    cats = {}
+    for i, c in enumerate(_list(_need(coco, "categories", str(path)), f"{path}: field 'categories'")):
+        where = f"{path}: categories[{i}]"
+        cats[_id(_object(c, where), "id", where)] = c.get("name")
+    samples, by_image, first, seen = [], {}, {}, {}
+    for i, img in enumerate(_list(_need(coco, "images", str(path)), f"{path}: field 'images'")):
         where = f"{path}: images[{i}]"
-        hk = img.get("handkit", {})
-        sid = hk.get("sample_id") or f"coco/{_need(img, 'id', where)}"
-        by_image[_need(img, "id", where)] = sid
+        img = _object(img, where)
+        image_id = _id(img, "id", where)
+        if image_id in first:
+            raise ValueError(f"{where}: field 'id': image id {image_id!r} repeats images[{first[image_id]}]")
+        first[image_id] = i
+        hk = _object(img.get("handkit", {}), f"{where}: field 'handkit'")
+        sid = hk.get("sample_id") or f"coco/{image_id}"
+        if not isinstance(sid, str) or sid in seen:
+            what = f"is {_kind(sid)}, expected a string" if not isinstance(sid, str) else \
+                f"{sid!r} repeats images[{seen[sid]}]"
+            raise ValueError(f"{where}: field 'handkit.sample_id' {what}")
+        seen[sid] = i
+        by_image[image_id] = sid
         row = {k: hk.get(k) for k in _SAMPLE_KEYS}
+        for key in ("depth_path", "mask_path"):
+            if row[key] is not None:
+                _relpath(row[key], f"handkit.{key}", where)
         row.update(sample_id=sid, dataset=hk.get("dataset") or "coco", split=hk.get("split") or "train",
-                   image_path=_need(img, "file_name", where), image_width=_need(img, "width", where),
-                   image_height=_need(img, "height", where))
+                   image_path=_relpath(_need(img, "file_name", where), "file_name", where),
+                   image_width=_size(img, "width", where), image_height=_size(img, "height", where))
         samples.append(row)
     instances = []
-    for i, ann in enumerate(_need(coco, "annotations", str(path))):
+    for i, ann in enumerate(_list(_need(coco, "annotations", str(path)), f"{path}: field 'annotations'")):
         where = f"{path}: annotations[{i}]"
-        attrs = ann.get("attributes", {})
-        kps = np.asarray(_need(ann, "keypoints", where), np.float64).reshape(-1, 3)
-        if kps.shape[0] != NUM_HAND_JOINTS:
-            raise ValueError(f"{where}: field 'keypoints' has {kps.shape[0]} points, expected {NUM_HAND_JOINTS}")
-        x, y, w, h = _need(ann, "bbox", where)
-        side = attrs.get("side") or cats.get(ann.get("category_id"), "unknown")
+        ann = _object(ann, where)
+        attrs = _object(ann.get("attributes", {}), f"{where}: field 'attributes'")
+        image_id = _id(ann, "image_id", where)
+        if image_id not in by_image:
+            raise ValueError(f"{where}: field 'image_id': {image_id!r} is not the id of any image in {path}")
+        kps = _numbers(ann, "keypoints", 3 * NUM_HAND_JOINTS, where).reshape(-1, 3)
+        x, y, w, h = _numbers(ann, "bbox", 4, where)
+        if w < 0 or h < 0:
+            raise ValueError(f"{where}: field 'bbox' {[x, y, w, h]} has a negative width or height")
+        category = ann.get("category_id")
+        side = attrs.get("side") or (cats.get(category, "unknown") if isinstance(category, (int, str)) else "unknown")
         row = {k: attrs.get(k) for k in _INSTANCE_KEYS}
         state = attrs.get("kp2d_state")
         row.update(
-            sample_id=by_image[_need(ann, "image_id", where)],
+            sample_id=by_image[image_id],
             instance_id=attrs.get("instance_id", i),
             hand_side=side if side in SIDES else "unknown",
             side_source=attrs.get("side_source") or "annotation",
@@ -154,10 +265,18 @@ def import_coco(path: str | os.PathLike, out: str | os.PathLike, image_root: str
             is_difficult=bool(attrs.get("is_difficult", False)),
         )
         instances.append(row)
-    sam = schema.table_from_records("samples", samples)
-    ins = schema.table_from_records("instances", instances)
+    tables = {}
+    for name, rows, entries in (("samples", samples, "images"), ("instances", instances, "annotations")):
+        try:
+            tables[name] = schema.table_from_records(name, rows)
+        except (ValueError, TypeError, OverflowError) as e:  # a wrong-typed handkit field passed through
+            raise ValueError(f"{path}: {entries}: a field does not fit the {name} table ({e})") from e
+    sam, ins = tables["samples"], tables["instances"]
     root = image_root if image_root is not None else manifest_in.get("image_root", ".")
+    if not isinstance(root, (str, os.PathLike)):
+        raise ValueError(f"{path}: field 'handkit_manifest.image_root' is {_kind(root)}, expected a path")  # noqa: TRY004
     manifest = schema.make_manifest(manifest_in.get("dataset", "coco"), sam, image_root=str(root), imported_from=str(path))
-    with schema.atomic_dataset_dir(out) as tmp:
+    inputs = [path] + ([root] if Path(root).is_absolute() else [])  # a relative root lies inside out
+    with schema.atomic_dataset_dir(out, "handkit-data import-coco", inputs=inputs, force=force) as tmp:
         schema.write_tables(tmp, manifest, sam, ins)
     return {"samples": len(samples), "instances": len(instances)}

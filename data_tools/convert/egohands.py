@@ -4,10 +4,12 @@ Reads ``metadata.mat`` (``loadmat(...)['video'][0]``: 48 structs with ``video_id
 ego_viewer_id, partner_id, location_id, activity_id, labelled_frames``; ``labelled_frames`` is a
 1x100 struct with ``frame_num, myleft, myright, yourleft, yourright``, each hand an Nx2 ``[x y]``
 polygon in Matlab 1-based px, or empty). Images: ``_LABELLED_SAMPLES/<video_id>/frame_%04d.jpg``
-(``frame_num`` = frame index in the original video). The per-folder ``polygons.mat`` duplicates the
-metadata polygons and is not read. One sample per labelled frame (frames without hands included),
-up to 4 hands: ``my*`` -> owner ``self`` (camera wearer), ``your*`` -> ``other``; left/right is the
-owner's anatomical side from the field name (``side_source`` "annotation").
+(``frame_num`` = frame index in the original video; a ``video_id`` that is not a plain folder name,
+e.g. holding ``/`` or ``..``, is a ConversionError, so no image path leaves the root). The
+per-folder ``polygons.mat`` duplicates the metadata polygons and is not read. One sample per
+labelled frame (frames without hands included), up to 4 hands: ``my*`` -> owner ``self`` (camera
+wearer), ``your*`` -> ``other``; left/right is the owner's anatomical side from the field name
+(``side_source`` "annotation").
 
 Splits: the official ICCV 2015 "Main Split" by video name (TEST 8 / VALID 4 / TRAIN the rest) as
 ``test`` / ``val`` / ``train``. The names were derived from getMetaBy.m's positional index assuming
@@ -66,6 +68,11 @@ def _mat_str(value: Any) -> str:
     return str(a[0]) if a.size else ""
 
 
+def _plain_name(name: str) -> bool:
+    """True for one path component: non-empty, not ``.`` / ``..``, no separator or NUL."""
+    return bool(name) and name not in (".", "..") and not any(c in name for c in "/\\\0")
+
+
 def _matlab_round(v: float) -> int:
     """Matlab ``round``: halves away from zero."""
     return int(np.sign(v) * np.floor(abs(v) + 0.5))
@@ -120,9 +127,10 @@ class EgoHands(Converter):
             path = src / METADATA
             if not path.is_file():
                 raise FileNotFoundError(f"{path}: missing EgoHands metadata.mat")
+            # a damaged .mat makes scipy raise many types (TypeError, ZeroDivisionError, MemoryError, ...)
             try:
                 video = scipy.io.loadmat(path)["video"][0]
-            except (OSError, ValueError, KeyError, NotImplementedError, scipy.io.matlab.MatReadError) as e:
+            except Exception as e:
                 raise ConversionError(path, "-", "video", f"unreadable metadata ({e!r})") from e
             missing = {"video_id", "labelled_frames", *VIDEO_INFO} - set(video.dtype.names or ())
             if missing:
@@ -163,6 +171,9 @@ class EgoHands(Converter):
         frame = video["labelled_frames"].reshape(-1)[k]
         file = src / METADATA
         rec = f"{video_id}/{k}"
+        if not _plain_name(video_id):
+            raise ConversionError(file, rec, "video_id", f"{video_id!r} is not a plain folder name (a path, '..' "
+                                  "or an empty name would leave _LABELLED_SAMPLES)")
         try:
             frame_num = int(np.asarray(frame["frame_num"]).item())
         except (ValueError, TypeError) as e:

@@ -34,11 +34,18 @@ BOX_RULE = (f"extent of the valid projected fingertips grown by max({BOX_MARGIN_
             f"{BOX_MARGIN_FRAC:g} x longer side) on every side, clipped to the image")
 
 
-def read_lines(path: Path) -> list[str]:
-    """The non-blank lines of an annotation text file (FileNotFoundError naming it when absent)."""
+def read_lines(path: Path, field: str = "text") -> list[str]:
+    """The non-blank lines of an annotation text file (FileNotFoundError naming it when absent;
+    ConversionError naming it and ``field`` when unreadable or not UTF-8 text)."""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: missing fingertip annotation file")
-    return [line for line in path.read_text().splitlines() if line.strip()]
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as e:
+        raise ConversionError(path, "-", field, f"unreadable file ({e})") from e
+    except UnicodeDecodeError as e:
+        raise ConversionError(path, "-", field, f"not UTF-8 text (invalid byte at offset {e.start})") from e
+    return [line for line in text.splitlines() if line.strip()]
 
 
 def parse_tips(line: str, dim: int, file: str | os.PathLike, record: str, field: str) -> np.ndarray:
@@ -165,7 +172,7 @@ class FingertipSequences(Converter):
         """Annotation lines ("2D", "3D") and sorted frame file names (one key per frame folder)."""
         key = (src, seq)
         if key not in self._seq:
-            data = {field: read_lines(path) for field, path in self._files(src, seq).items()}
+            data = {field: read_lines(path, field) for field, path in self._files(src, seq).items()}
             for folder in self.frame_folders:
                 data[folder] = list_frames(src / "data" / seq / folder)
             self._seq[key] = data

@@ -8,6 +8,12 @@ converted; masks (``training/mask/%08d.jpg``) exist for the base id. The evaluat
 evaluation release (``evaluation_xyz.json``). Joint order is already canonical (identity map);
 all hands are right hands; 2D = projection of 3D through K, visibility unknown (state 3).
 Box: extent of the projected joints, clipped to the image (``keypoint_extent``).
+
+The JSON files are read strictly: a file that is not UTF-8 or not JSON, a top level that is not a
+list, and an entry of the wrong shape or type (a list where ``scale`` holds a number, a ragged or
+non-numeric ``K`` / ``xyz`` / ``mano``) are :class:`ConversionError` naming the file, the record and the
+field. The record of a training image names its version, e.g. ``00000123 (hom)``: the four versions
+share one annotation entry but are separate samples (and separate ``errors.csv`` rows).
 """
 
 from __future__ import annotations
@@ -24,6 +30,63 @@ from handkit.data.schema import STATE_UNKNOWN_VISIBILITY
 from handkit.skeleton import NUM_HAND_JOINTS
 
 VERSIONS = ("gs", "hom", "sample", "auto")
+#: per-sample shape of each JSON file's entries (``mano`` also accepts a flat 61)
+ENTRY_SHAPES = {"K": (3, 3), "xyz": (NUM_HAND_JOINTS, 3), "scale": (), "mano": (1, 61)}
+
+
+def _kind(value: Any) -> str:
+    """How a JSON value reads in a message."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    return {dict: "an object", str: "a string", int: "a number", float: "a number"}.get(type(value), type(value).__name__)
+
+
+def read_json(path: Path) -> Any:
+    """The parsed JSON file ``path``; ConversionError (field ``json``) when unreadable, not UTF-8 or not JSON."""
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ConversionError(path, "-", "json", f"unreadable file ({e})") from e
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConversionError(path, "-", "json", f"not UTF-8 text (invalid byte at offset {e.start})") from e
+    try:
+        return json.loads(text)
+    except ValueError as e:  # JSONDecodeError, or an integer literal past Python's digit limit
+        raise ConversionError(path, "-", "json", f"invalid JSON ({e})") from e
+    except RecursionError as e:
+        raise ConversionError(path, "-", "json", "invalid JSON (nested too deeply)") from e
+
+
+def json_array(value: Any, shape: tuple[int, ...], file: Path, record: str, field: str) -> np.ndarray:
+    """A JSON value that must be numbers nested exactly as ``shape`` (``()``: one number) as float64;
+    ConversionError naming the first entry of the wrong type or length, or a NaN / inf."""
+
+    def walk(v: Any, depth: int, where: str) -> None:
+        what = f"entry {where}" if where else "the value"
+        if depth == len(shape):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConversionError(file, record, field, f"{what} is {_kind(v)}, expected a number")
+            return
+        if not isinstance(v, list):
+            raise ConversionError(file, record, field, f"{what} is {_kind(v)}, expected a list of {shape[depth]} "
+                                  f"(shape {shape})")
+        if len(v) != shape[depth]:
+            raise ConversionError(file, record, field, f"{what} has {len(v)} entries, expected {shape[depth]} "
+                                  f"(shape {shape})")
+        for i, x in enumerate(v):
+            walk(x, depth + 1, f"{where}[{i}]")
+
+    walk(value, 0, "")
+    try:
+        return check_finite(value, file, record, field)
+    except OverflowError as e:  # an integer literal too large for a float
+        raise ConversionError(file, record, field, f"number out of range ({e})") from e
 
 
 @register_converter
@@ -56,10 +119,10 @@ class FreiHAND(Converter):
                 if not path.is_file():
                     hint = " (part of the FreiHAND_pub_v2_eval release)" if split == "evaluation" else ""
                     raise FileNotFoundError(f"{path}: missing FreiHAND annotation file{hint}")
-                try:
-                    anno[field] = json.loads(path.read_text())
-                except json.JSONDecodeError as e:
-                    raise ConversionError(path, "-", field, f"invalid JSON ({e})") from e
+                anno[field] = read_json(path)
+                if not isinstance(anno[field], list):
+                    raise ConversionError(path, "-", field, f"top level is {_kind(anno[field])}, expected a list "
+                                          "with one entry per sample")
             n = len(anno["K"])
             for field, values in anno.items():
                 if len(values) != n:
@@ -84,14 +147,11 @@ class FreiHAND(Converter):
         files = self._files(src, split)
         n = len(anno["K"])
         image_id = base + n * v
-        rec = f"{base}"
-        K = check_finite(anno["K"][base], files["K"], rec, "K")
-        if K.shape != (3, 3):
-            raise ConversionError(files["K"], rec, "K", f"shape {K.shape}, expected (3, 3)")
-        xyz = np.asarray(anno["xyz"][base], dtype=object)
-        if xyz.shape != (NUM_HAND_JOINTS, 3):
-            raise ConversionError(files["xyz"], rec, "xyz", f"shape {xyz.shape}, expected ({NUM_HAND_JOINTS}, 3)")
-        kp3d = check_finite(xyz.astype(np.float64), files["xyz"], rec, "xyz") * 1000.0  # m -> mm
+        version = (VERSIONS if split == "training" else VERSIONS[:1])[v]
+        rec = f"{base:08d} ({version})"  # the entry index in the JSON files, and which of its images
+        K = json_array(anno["K"][base], ENTRY_SHAPES["K"], files["K"], rec, "K")
+        kp3d = json_array(anno["xyz"][base], ENTRY_SHAPES["xyz"], files["xyz"], rec, "xyz") * 1000.0  # m -> mm
+        scale = float(json_array(anno["scale"][base], ENTRY_SHAPES["scale"], files["scale"], rec, "scale"))
         if (kp3d[:, 2] <= 0).any():
             raise ConversionError(files["xyz"], rec, "xyz", "joint behind the camera (z <= 0)")
         image_path = f"{split}/rgb/{image_id:08d}.jpg"
@@ -101,8 +161,7 @@ class FreiHAND(Converter):
         lo = np.clip(kp2d.min(0), 0, [width, height])
         hi = np.clip(kp2d.max(0), 0, [width, height])
         mask = f"{split}/mask/{base:08d}.jpg"
-        extra = {"sample_version": (VERSIONS if split == "training" else VERSIONS[:1])[v], "base_id": base,
-                 "scale_m": float(check_finite(anno["scale"][base], files["scale"], rec, "scale"))}
+        extra = {"sample_version": version, "base_id": base, "scale_m": scale}
         sid = f"freihand/{split}/{image_id:08d}"
         sample = {
             "sample_id": sid, "dataset": self.dataset, "split": split, "sequence": None, "frame_index": image_id,
@@ -111,9 +170,9 @@ class FreiHAND(Converter):
         }
         mano = None
         if "mano" in anno:
-            mano = check_finite(anno["mano"][base], files["mano"], rec, "mano").reshape(-1)
-            if mano.size != 61:
-                raise ConversionError(files["mano"], rec, "mano", f"{mano.size} values, expected 61")
+            raw = anno["mano"][base]
+            shape = ENTRY_SHAPES["mano"] if not (isinstance(raw, list) and len(raw) == 61) else (61,)
+            mano = json_array(raw, shape, files["mano"], rec, "mano").reshape(-1)
         state = np.full(NUM_HAND_JOINTS, STATE_UNKNOWN_VISIBILITY, np.uint8)
         hand = {
             "sample_id": sid, "instance_id": 0, "hand_side": "right", "side_source": "dataset_constant",

@@ -88,6 +88,8 @@ class GANerated(Converter):
             values = [float(v) for v in path.read_text().replace("\n", ",").split(",") if v.strip()]
         except OSError as e:
             raise ConversionError(path, rec, field, f"unreadable file ({e})") from e
+        except UnicodeDecodeError as e:
+            raise ConversionError(path, rec, field, f"not UTF-8 text (invalid byte at offset {e.start})") from e
         except ValueError as e:
             raise ConversionError(path, rec, field, f"not comma-separated numbers ({e})") from e
         if len(values) != n:

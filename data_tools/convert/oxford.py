@@ -121,9 +121,10 @@ class Oxford(Converter):
         rec = stem
         image_path = f"{(_root(src) / SPLIT_DIRS[split] / 'images').relative_to(src)}/{stem}.jpg"
         width, height = image_size(src / image_path, rec)
+        # a damaged .mat makes scipy raise many types (TypeError, ZeroDivisionError, MemoryError, ...)
         try:
             boxes = scipy.io.loadmat(file)["boxes"]
-        except (OSError, ValueError, KeyError, NotImplementedError, scipy.io.matlab.MatReadError) as e:
+        except Exception as e:
             raise ConversionError(file, rec, "boxes", f"unreadable annotation ({e!r})") from e
         sid = f"oxford/{split}/{stem}"
         hands = [{"sample_id": sid, "instance_id": k,

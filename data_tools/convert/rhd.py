@@ -16,10 +16,23 @@ Box: pixel-edge extent of the hand's mask pixels, centres +-0.5 (``mask_extent``
 hand, else of its visible keypoints clipped to the image (``keypoint_extent``). A mask PNG read as
 three channels uses its first channel. Depth: RG8 PNG, depth_m = (R*256 + G) / 65535 * 5
 (``rhd_rg8_5m``).
+
+Unpickling is needed by design: the annotations are published only as Python pickles. A pickle can
+name any importable callable, so the file is read with a restricted unpickler
+(:class:`RestrictedUnpickler`) that refuses every global except those numpy arrays are pickled with
+(:data:`ALLOWED_GLOBALS`: numpy's array ``_reconstruct``, ``numpy.ndarray``, ``numpy.dtype``, and
+``_codecs.encode`` for latin-1 only, the form in which Python 3 writes bytes into a protocol-2
+pickle). A refused global is a :class:`ConversionError` naming the file and the global; nothing the
+file names is imported or called. The file is read into memory first (files over
+:attr:`RHD.max_pickle_bytes` are refused unread), so a bad length field reads past the end of the
+data (an error) instead of making the file reader allocate it; any failure of the unpickler on
+damaged bytes (truncation, unknown opcodes, MemoryError or OverflowError on a huge length, ...) is a
+ConversionError naming the file. The result must be a dict with non-negative int keys.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import pickle
 from pathlib import Path
@@ -41,12 +54,82 @@ MASK_LABELS = {"left": (2, 17), "right": (18, 33)}
 HAND_MODES = ("visible", "dominant")
 
 
+class _Latin1Encode:
+    """``_codecs.encode`` as a Python 3 protocol-2 pickle uses it for ``bytes`` (``encode(text,
+    "latin1")``), and nothing else. An instance without ``__dict__`` or slots, so a pickle's BUILD
+    cannot alter it."""
+
+    __slots__ = ()
+
+    def __call__(self, text: Any, encoding: Any = "utf-8", errors: Any = "strict") -> bytes:
+        if not isinstance(text, str) or encoding not in ("latin1", "latin-1") or errors != "strict":
+            raise _RefusedGlobal(f"_codecs.encode with codec {encoding!r} (only latin1 text -> bytes is allowed)")
+        return text.encode("latin-1")
+
+
+#: The only globals the unpickler resolves: what numpy arrays are pickled with. ``_reconstruct`` is
+#: ``numpy.core.multiarray`` in numpy < 2 and in the published Python-2 files, ``numpy._core`` in
+#: numpy >= 2 (the same function, taken from ``ndarray.__reduce__`` so no deprecated module is imported).
+_RECONSTRUCT = np.zeros(0).__reduce__()[0]
+ALLOWED_GLOBALS: dict[tuple[str, str], Any] = {
+    ("numpy.core.multiarray", "_reconstruct"): _RECONSTRUCT,
+    ("numpy._core.multiarray", "_reconstruct"): _RECONSTRUCT,
+    ("numpy", "ndarray"): np.ndarray,
+    ("numpy", "dtype"): np.dtype,
+    ("_codecs", "encode"): _Latin1Encode(),
+}
+
+
+class _RefusedGlobal(pickle.UnpicklingError):
+    """A pickle asked for a global outside :data:`ALLOWED_GLOBALS`."""
+
+
+class RestrictedUnpickler(pickle.Unpickler):
+    """``pickle.Unpickler`` that resolves only :data:`ALLOWED_GLOBALS` and refuses every other global
+    (so no function, class or module named by the file is imported or called)."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        try:
+            return ALLOWED_GLOBALS[(module, name)]
+        except KeyError:
+            raise _RefusedGlobal(f"refused global {module}.{name} (the RHD annotations hold only dicts of "
+                                 "numpy arrays)") from None
+
+    def persistent_load(self, pid: Any) -> Any:
+        raise _RefusedGlobal("refused persistent id (not used by the RHD annotations)")
+
+
+def load_restricted_pickle(path: Path, max_bytes: int) -> Any:
+    """Unpickle ``path`` with :class:`RestrictedUnpickler` (``encoding='latin1'`` for Python-2 files);
+    ConversionError (field ``pickle``) naming the file for a refused global, a file over ``max_bytes``
+    or any failure of the unpickler on damaged data."""
+    try:
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise ConversionError(path, "-", "pickle", f"{size} bytes, more than the {max_bytes} an RHD annotation "
+                                  "file can hold; not an RHD annotation pickle")
+        data = path.read_bytes()
+    except OSError as e:
+        raise ConversionError(path, "-", "pickle", f"unreadable file ({e})") from e
+    try:
+        return RestrictedUnpickler(io.BytesIO(data), encoding="latin1").load()
+    except _RefusedGlobal as e:
+        raise ConversionError(path, "-", "pickle", str(e)) from e
+    except Exception as e:  # damaged bytes make the unpickler fail in many ways
+        # (UnpicklingError, EOFError, MemoryError / OverflowError on a huge length, UnicodeDecodeError,
+        # IndexError, TypeError, AttributeError, KeyError, RecursionError, ...): all mean "not a valid pickle"
+        raise ConversionError(path, "-", "pickle", f"unreadable pickle ({type(e).__name__}: {e})") from e
+
+
 @register_converter
 class RHD(Converter):
     name = "rhd"
     dataset = "rhd"
     version = "1"
     splits = ("training", "evaluation")
+
+    #: refuse larger annotation files unread (the published anno_training.pickle is far smaller)
+    max_pickle_bytes: int = 1 << 30
 
     def __init__(self, hands: str = "visible") -> None:
         """``hands``: "visible" (every hand with a visible keypoint) or "dominant" (see module doc)."""
@@ -73,13 +156,14 @@ class RHD(Converter):
             path = self._anno_file(src, split)
             if not path.is_file():
                 raise FileNotFoundError(f"{path}: missing RHD annotation file")
-            try:
-                with open(path, "rb") as f:
-                    anno = pickle.load(f, encoding="latin1")
-            except (pickle.UnpicklingError, EOFError, ValueError) as e:
-                raise ConversionError(path, "-", "pickle", f"unreadable pickle ({e})") from e
+            anno = load_restricted_pickle(path, self.max_pickle_bytes)
             if not isinstance(anno, dict):
                 raise ConversionError(path, "-", "pickle", f"top level is a {type(anno).__name__}, expected a dict")
+            bad = [k for k in anno if isinstance(k, bool) or not isinstance(k, int) or k < 0]
+            if bad:
+                key = repr(bad[0])[:60]
+                raise ConversionError(path, key, "pickle", f"sample id {key} is not a non-negative int "
+                                      f"({len(bad)} such keys)")
             self._anno[key] = anno
         return self._anno[key]
 
@@ -89,7 +173,10 @@ class RHD(Converter):
     def _field(self, entry: Any, name: str, shape: tuple[int, int], file: Path, rec: str) -> np.ndarray:
         if not isinstance(entry, dict) or name not in entry:
             raise ConversionError(file, rec, name, "missing")
-        a = np.asarray(entry[name])
+        try:
+            a = np.asarray(entry[name])
+        except (TypeError, ValueError) as e:
+            raise ConversionError(file, rec, name, f"not an array ({e})") from e
         if a.shape != shape:
             raise ConversionError(file, rec, name, f"shape {a.shape}, expected {shape}")
         return check_finite(a, file, rec, name)

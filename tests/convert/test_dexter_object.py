@@ -126,3 +126,11 @@ def test_bad_record_named_and_skip_writes_the_rest(tmp_path):
     rows = list(csv.DictReader((tmp_path / "out" / "errors.csv").read_text().splitlines()))
     assert [(r["record"], r["field"]) for r in rows] == [("1", "3D")] and rows[0]["file"].endswith("Grasp13D.txt")
     assert validate_dataset(tmp_path / "out") == []
+
+
+def test_non_utf8_annotation_file_is_named(tmp_path):
+    src = make_dexter_object(tmp_path / "raw")
+    path = src / "data" / "Rotate" / "annotations" / "Rotate3D.txt"
+    path.write_bytes(path.read_bytes().replace(b"12.5", b"\xb012.5", 1))
+    with pytest.raises(ConversionError, match=r"Rotate3D.txt: record -: field 3D: not UTF-8 text"):
+        run_conversion(create_converter("dexter_object"), src, tmp_path / "out", progress=False)

@@ -115,3 +115,12 @@ def test_bad_record_named_and_skip_writes_the_rest(tmp_path):
     assert [(r["record"], r["field"]) for r in rows] == [("1", "3D")]
     assert rows[0]["file"].endswith("Fruits/annotation.txt_3D.txt")
     assert validate_dataset(tmp_path / "out") == []
+
+
+def test_non_utf8_annotation_file_is_named(tmp_path):
+    src = make_egodexter(tmp_path / "raw")
+    path = src / "data" / "Fruits" / "annotation.txt"
+    path.write_bytes(b"\xff" + path.read_bytes())
+    with pytest.raises(ConversionError, match=r"Fruits/annotation.txt: record -: field 2D: not UTF-8 text \(invalid "
+                       r"byte at offset 0\)"):
+        run_conversion(create_converter("egodexter"), src, tmp_path / "out", progress=False)

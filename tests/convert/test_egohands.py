@@ -151,3 +151,34 @@ def test_cli_passes_converter_options(tmp_path):
     ds = read_dataset(tmp_path / "out")
     assert set(ds.samples.column("split").to_pylist()) <= {"test", "train"}
     assert "test 0.99" in ds.manifest["split_rule"]
+
+
+@pytest.mark.parametrize("video_id", ["../../escaped", "/abs/escaped", "..", ""])
+def test_video_id_that_is_a_path_is_refused(tmp_path, video_id):
+    """Image paths are built from metadata.mat's video_id: one that is not a plain folder name (it would
+    reach an image outside _LABELLED_SAMPLES, here one that exists) is a named error, skippable."""
+    src = make_egohands(tmp_path / "egohands")
+    meta = scipy.io.loadmat(src / "metadata.mat")
+    meta["video"][0, 1]["video_id"] = np.array([video_id])  # CHESS_COURTYARD_H_S, frame 36
+    scipy.io.savemat(src / "metadata.mat", {"video": meta["video"]})
+    escaped = src / "_LABELLED_SAMPLES" / video_id / "frame_0036.jpg"
+    if video_id.startswith("../"):
+        escaped.parent.mkdir(parents=True)
+        cv2.imwrite(str(escaped), np.full((H, W, 3), 90, np.uint8))
+    with pytest.raises(ConversionError, match=r"metadata.mat: record .*: field video_id: .* is not a plain folder name"):
+        run_conversion(create_converter("egohands"), src, tmp_path / "out", progress=False)
+    summary = run_conversion(create_converter("egohands"), src, tmp_path / "out", on_error="skip", progress=False)
+    assert (summary.written, summary.skipped) == (3, 1)
+    ds = read_dataset(tmp_path / "out")
+    assert not any(".." in p or p.startswith("/") for p in ds.samples.column("image_path").to_pylist())
+    rows = list(csv.DictReader((tmp_path / "out" / "errors.csv").read_text().splitlines()))
+    assert [r["field"] for r in rows] == ["video_id"] and rows[0]["file"].endswith("metadata.mat")
+
+
+def test_damaged_metadata_is_named(tmp_path):
+    src = make_egohands(tmp_path / "raw")
+    data = bytearray((src / "metadata.mat").read_bytes())
+    data[128:132] = (100).to_bytes(4, "little")  # the first element's type: not miMATRIX (scipy: TypeError)
+    (src / "metadata.mat").write_bytes(bytes(data))
+    with pytest.raises(ConversionError, match=r"metadata.mat: record -: field video: unreadable metadata"):
+        run_conversion(create_converter("egohands"), src, tmp_path / "out", progress=False)

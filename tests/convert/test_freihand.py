@@ -70,14 +70,15 @@ def test_converts_exact_values_and_validates(tmp_path):
 
 def test_bad_record_named_and_skip_writes_the_rest(tmp_path):
     src = make_freihand(tmp_path / "raw", bad_joint_count_at=2)
-    with pytest.raises(ConversionError, match=r"training_xyz.json: record 2: field xyz"):
+    with pytest.raises(ConversionError, match=r"training_xyz.json: record 00000002 \(gs\): field xyz"):
         run_conversion(create_converter("freihand"), src, tmp_path / "out", progress=False)
     assert not (tmp_path / "out").exists()
     assert data_main(["convert", "freihand", "--src", str(src), "--out", str(tmp_path / "out"), "--on-error", "skip"]) == 0
     ds = read_dataset(tmp_path / "out")
     assert ds.samples.num_rows == 3 and ds.manifest["skipped"] == 1
     rows = list(csv.DictReader(open(tmp_path / "out" / "errors.csv")))
-    assert [(r["record"], r["field"]) for r in rows] == [("2", "xyz")] and rows[0]["file"].endswith("training_xyz.json")
+    assert [(r["record"], r["field"]) for r in rows] == [("00000002 (gs)", "xyz")]
+    assert rows[0]["file"].endswith("training_xyz.json")
 
 
 def test_ragged_intrinsics_are_a_named_error(tmp_path):
@@ -85,8 +86,76 @@ def test_ragged_intrinsics_are_a_named_error(tmp_path):
     K_bad = json.loads((src / "training_K.json").read_text())
     K_bad[1][2] = [0, 1]  # a ragged 3x3
     (src / "training_K.json").write_text(json.dumps(K_bad))
-    with pytest.raises(ConversionError, match=r"training_K.json: record 1: field K: not a numeric array"):
+    with pytest.raises(ConversionError, match=r"training_K.json: record 00000001 \(gs\): field K: entry \[2\] has 2 "):
         run_conversion(create_converter("freihand"), src, tmp_path / "out", progress=False)
+
+
+def _set_entry(src, name, index, value):
+    """Replace entry ``index`` of the published JSON list ``src/name``."""
+    values = json.loads((src / name).read_text())
+    values[index] = value
+    (src / name).write_text(json.dumps(values))
+
+
+@pytest.mark.parametrize("scale", [[0.03], [0.03, 0.04], "0.03", None, {"scale": 0.03}])
+def test_scale_of_the_wrong_shape_is_named_and_skipped_per_image_version(tmp_path, scale):
+    """training_scale.json holds one number per sample; a list (or anything else) there is a named
+    error, and with skip each image version of the sample is its own errors.csv row."""
+    src = make_freihand(tmp_path / "raw")
+    _set_entry(src, "training_scale.json", 1, scale)  # sample 1 has the gs and hom images
+    with pytest.raises(ConversionError, match=r"training_scale.json: record 00000001 \(gs\): field scale: the value is"):
+        run_conversion(create_converter("freihand"), src, tmp_path / "out", progress=False)
+    summary = run_conversion(create_converter("freihand"), src, tmp_path / "out", on_error="skip", progress=False)
+    assert (summary.written, summary.skipped) == (2, 2)
+    with open(tmp_path / "out" / "errors.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["record"], r["field"]) for r in rows] == [("00000001 (gs)", "scale"), ("00000001 (hom)", "scale")]
+    assert all(r["file"].endswith("training_scale.json") for r in rows)
+
+
+@pytest.mark.parametrize("name, field, value, message", [
+    ("training_K.json", "K", {"fx": 500}, r"the value is an object, expected a list of 3"),
+    ("training_K.json", "K", [["500", 0, 111.5], [0, 500, 111.5], [0, 0, 1]], r"entry \[0\]\[0\] is a string"),
+    ("training_K.json", "K", [[500, 0, 111.5], [0, 500, True], [0, 0, 1]], r"entry \[1\]\[2\] is a boolean"),
+    ("training_xyz.json", "xyz", [[0.0, 0.0, [0.5]]] * 21, r"entry \[0\]\[2\] is a list of 1, expected a number"),
+    ("training_xyz.json", "xyz", [[0.0, 0.0, 0.5, 1.0]] * 21, r"entry \[0\] has 4 entries, expected 3"),
+    ("training_xyz.json", "xyz", None, r"the value is null"),
+    ("training_xyz.json", "xyz", [[0.0, 0.0, 10 ** 400]] * 21, r"number out of range"),
+    ("training_mano.json", "mano", [[0.0] * 60], r"entry \[0\] has 60 entries, expected 61"),
+    ("training_mano.json", "mano", [[[0.0]] * 61], r"entry \[0\]\[0\] is a list of 1, expected a number"),
+])
+def test_wrong_shaped_json_values_are_named(tmp_path, name, field, value, message):
+    src = make_freihand(tmp_path / "raw")
+    _set_entry(src, name, 2, value)
+    with pytest.raises(ConversionError, match=rf"{name}: record 00000002 \(gs\): field {field}: {message}"):
+        run_conversion(create_converter("freihand"), src, tmp_path / "out", progress=False)
+    summary = run_conversion(create_converter("freihand"), src, tmp_path / "out", on_error="skip", progress=False)
+    assert (summary.written, summary.skipped) == (3, 1)
+
+
+def test_flat_mano_entry_is_accepted(tmp_path):
+    src = make_freihand(tmp_path / "raw")
+    _set_entry(src, "training_mano.json", 2, list(np.arange(61) * 0.01 + 2))
+    run_conversion(create_converter("freihand"), src, tmp_path / "out", progress=False)
+    assert np.allclose(read_dataset(tmp_path / "out").array("instances", "mano")[2], np.arange(61) * 0.01 + 2)
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"[0.03, 0.03, \xff\xfe0.03]", r"field json: not UTF-8 text \(invalid byte at offset 13\)"),
+    (b"\xef\xbb\xbf[0.03, 0.03, 0.03]", r"field json: invalid JSON"),  # a BOM is not JSON
+    (b"[0.03, 0.03, ", r"field json: invalid JSON"),
+    (b"[" * 100000, r"field json: invalid JSON"),
+    (b'{"0": 0.03}', r"field scale: top level is an object, expected a list"),
+    (b"0.03", r"field scale: top level is a number, expected a list"),
+])
+def test_unreadable_json_file_is_named(tmp_path, content, message):
+    src = make_freihand(tmp_path / "raw")
+    (src / "training_scale.json").write_bytes(content)
+    with pytest.raises(ConversionError, match=rf"training_scale.json: record -: {message}"):
+        run_conversion(create_converter("freihand"), src, tmp_path / "out", progress=False)
+    assert data_main(["convert", "freihand", "--src", str(src), "--out", str(tmp_path / "out"),
+                      "--on-error", "skip"]) != 0
+    assert not (tmp_path / "out").exists()
 
 
 def test_killed_conversion_resumes_to_the_clean_result(tmp_path, monkeypatch):

@@ -107,3 +107,13 @@ def test_bad_record_named_and_skip_writes_the_rest(tmp_path):
     assert [(r["record"], r["field"]) for r in rows] == [("noObject/0004/0001", "joint2D")]
     assert rows[0]["file"].endswith("data/noObject/0004/0001_joint2D.txt")
     assert validate_dataset(tmp_path / "out") == []
+
+
+def test_non_utf8_text_file_is_named(tmp_path):
+    src = make_ganerated(tmp_path / "raw")
+    (src / "data" / "noObject" / "0004" / "0001_joint2D.txt").write_bytes(b"1.0,\xff\xfe2.0\n")
+    with pytest.raises(ConversionError, match=r"0001_joint2D.txt: record noObject/0004/0001: field joint2D: not UTF-8 "
+                       r"text \(invalid byte at offset 4\)"):
+        run_conversion(create_converter("ganerated"), src, tmp_path / "out", progress=False)
+    summary = run_conversion(create_converter("ganerated"), src, tmp_path / "out", on_error="skip", progress=False)
+    assert (summary.written, summary.skipped) == (3, 1)

@@ -104,3 +104,16 @@ def test_box_outside_image_named_and_skip_writes_the_rest(tmp_path):
     assert [(r["record"], r["field"]) for r in rows] == [("VOC2007_1/boxes{2}", "bbox")]
     assert rows[0]["file"].endswith("annotations/VOC2007_1.mat")
     assert validate_dataset(tmp_path / "out") == []
+
+
+def test_damaged_mat_file_is_named_and_skipped(tmp_path):
+    """scipy raises TypeError (not a MatReadError) for a damaged element tag: still a named error."""
+    src = make_oxford(tmp_path / "raw")
+    path = src / "hand_dataset/validation_dataset/validation_data/annotations/Buffy_1.mat"
+    data = bytearray(path.read_bytes())
+    data[128:132] = (100).to_bytes(4, "little")  # the first element's type: not miMATRIX
+    path.write_bytes(bytes(data))
+    with pytest.raises(ConversionError, match=r"Buffy_1.mat: record Buffy_1: field boxes: unreadable annotation"):
+        run_conversion(create_converter("oxford"), src, tmp_path / "out", progress=False)
+    summary = run_conversion(create_converter("oxford"), src, tmp_path / "out", on_error="skip", progress=False)
+    assert (summary.written, summary.skipped) == (2, 1)

@@ -1,8 +1,11 @@
 """RHD converter on a tiny fixture in the published layout (protocol-2 pickle, RG8 depth, label masks)."""
 
+import codecs
 import csv
 import json
+import os
 import pickle
+import struct
 import zlib
 
 import cv2
@@ -10,7 +13,7 @@ import numpy as np
 import pytest
 
 from data_tools.convert import ConversionError, create_converter, run_conversion
-from data_tools.convert.rhd import RHD, RHD_TO_CANON
+from data_tools.convert.rhd import ALLOWED_GLOBALS, RHD, RHD_TO_CANON
 from handkit.data.schema import read_dataset
 from handkit.data.validate import validate_dataset
 
@@ -45,8 +48,33 @@ def rhd_rows(canon):
     return out
 
 
-def make_rhd(root, bad_uv_at=None):
-    """RHD_published_v2 with training 0, 1 and evaluation 0; evaluation 0 has no mask."""
+class Py2Pickler(pickle._Pickler):
+    """Writes the bytes of a Python 2 ``cPickle.dump(anno, f, 2)`` of RHD's dict of numpy arrays: every
+    byte string (Python 2 ``str``: the dict keys, numpy's raw array data) as BINSTRING, and numpy's array
+    reconstructor under its Python 2 module ``numpy.core.multiarray``."""
+
+    dispatch = pickle._Pickler.dispatch.copy()
+
+    def save_py2_str(self, obj):
+        if len(obj) < 256:
+            self.write(pickle.SHORT_BINSTRING + bytes([len(obj)]) + obj)
+        else:
+            self.write(pickle.BINSTRING + struct.pack("<i", len(obj)) + obj)
+        self.memoize(obj)
+
+    dispatch[bytes] = save_py2_str
+
+    def save_global(self, obj, name=None):
+        if obj is np.zeros(0).__reduce__()[0]:
+            self.write(pickle.GLOBAL + b"numpy.core.multiarray\n_reconstruct\n")
+            self.memoize(obj)
+        else:
+            super().save_global(obj, name)
+
+
+def make_rhd(root, bad_uv_at=None, py2=False):
+    """RHD_published_v2 with training 0, 1 and evaluation 0; evaluation 0 has no mask. ``py2``: the
+    pickles as Python 2 wrote them (str keys and array data as byte strings, see :class:`Py2Pickler`)."""
     annos = {}
     for (split, sid), K_ in K.items():
         xyz, uv_vis = [], []
@@ -76,7 +104,11 @@ def make_rhd(root, bad_uv_at=None):
             cv2.imwrite(str(root / split / "mask" / name), mask)
     for split, anno in annos.items():
         with open(root / split / f"anno_{split}.pickle", "wb") as f:
-            pickle.dump(anno, f, protocol=2)
+            if py2:
+                anno = {sid: {k.encode(): v for k, v in entry.items()} for sid, entry in anno.items()}
+                Py2Pickler(f, protocol=2).dump(anno)
+            else:
+                pickle.dump(anno, f, protocol=2)
     return root
 
 
@@ -154,3 +186,127 @@ def test_bad_record_named_and_skip_writes_the_rest(tmp_path):
     assert [(r["record"], r["field"]) for r in rows] == [("1", "uv_vis")]
     assert rows[0]["file"].endswith("anno_training.pickle")
     assert validate_dataset(tmp_path / "out") == []
+
+
+def _globals(path):
+    """(module, name) of every GLOBAL opcode in a pickle."""
+    import pickletools
+
+    return {tuple(arg.split(" ")) for op, arg, _ in pickletools.genops(path.read_bytes()) if op.name == "GLOBAL"}
+
+
+def test_python2_pickle_loads_through_the_restricted_unpickler(tmp_path):
+    """The published files are Python-2 protocol-2 pickles: they load, with the same result."""
+    py2 = make_rhd(tmp_path / "py2", py2=True)
+    assert _globals(py2 / "training" / "anno_training.pickle") == {
+        ("numpy.core.multiarray", "_reconstruct"), ("numpy", "ndarray"), ("numpy", "dtype")}
+    py3 = make_rhd(tmp_path / "py3")  # Python 3's protocol 2 also uses _codecs.encode for the array bytes
+    assert ("_codecs", "encode") in _globals(py3 / "training" / "anno_training.pickle")
+    run_conversion(create_converter("rhd"), py2, tmp_path / "out2", progress=False)
+    run_conversion(create_converter("rhd"), py3, tmp_path / "out3", progress=False)
+    a, b = read_dataset(tmp_path / "out2"), read_dataset(tmp_path / "out3")
+    assert a.instances.equals(b.instances) and a.samples.drop(["extra"]).num_rows == 3
+    assert set(ALLOWED_GLOBALS) == {("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
+                                    ("numpy", "ndarray"), ("numpy", "dtype"), ("_codecs", "encode")}
+
+
+class _Payload:
+    """Pickles as a call of ``func(*args)``: what a crafted pickle runs on a plain ``pickle.load``."""
+
+    def __init__(self, func, *args):
+        self.func, self.args = func, args
+
+    def __reduce__(self):
+        return self.func, self.args
+
+
+@pytest.mark.parametrize("make_payload, refused", [
+    (lambda marker: _Payload(os.system, f"touch {marker}"), rf"refused global {os.system.__module__}\.system"),
+    (lambda marker: _Payload(exec, f"open({str(marker)!r}, 'w').close()"), r"refused global __builtin__\.exec"),
+    (lambda marker: _Payload(open, str(marker), "w"), r"refused global io\.open"),
+    (lambda marker: _Payload(codecs.encode, "abc", "rot13"), r"_codecs\.encode with codec 'rot13'"),
+])
+@pytest.mark.parametrize("where", ["entry", "top"])
+def test_crafted_pickle_is_refused_and_nothing_runs(tmp_path, make_payload, refused, where):
+    src = make_rhd(tmp_path / "raw")
+    marker = tmp_path / "pwned"
+    path = src / "training" / "anno_training.pickle"
+    with open(path, "rb") as f:
+        anno = pickle.load(f, encoding="latin1")
+    if where == "entry":  # hidden in one sample, next to real arrays
+        anno[1]["K"] = make_payload(marker)
+    else:
+        anno = make_payload(marker)
+    path.write_bytes(pickle.dumps(anno, protocol=2))
+    with pytest.raises(ConversionError, match=rf"anno_training.pickle: record -: field pickle: .*{refused}"):
+        run_conversion(create_converter("rhd"), src, tmp_path / "out", on_error="skip", progress=False)
+    assert not marker.exists()
+    assert not (tmp_path / "out").exists()
+
+
+def _random_garbage(n, seed=0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        body = rng.integers(0, 256, int(rng.integers(1, 200)), dtype=np.uint8).tobytes()
+        out.append((b"\x80\x02" if i % 2 else b"") + body)
+    return out
+
+
+GARBAGE = {
+    # a huge length prefix: the C unpickler allocates it up front (MemoryError) before reading
+    "binbytes8-huge-length": b"\x80\x04\x8e" + (2 ** 62).to_bytes(8, "little") + b"x",
+    "binunicode8-huge-length": b"\x80\x04\x8d" + (2 ** 62).to_bytes(8, "little") + b"x",
+    "binstring-huge-length": b"\x80\x02T\xff\xff\xff\x7f" + b"x" * 10,
+    "invalid-utf8": b"\x80\x03X\x02\x00\x00\x00\xff\xfe.",
+    "truncated": pickle.dumps({0: {"K": np.eye(3)}}, protocol=2)[:-7],
+    "empty": b"",
+    "text": b"not a pickle at all\n",
+    "global-of-unknown-module": b"\x80\x02cno_such_module\nthing\n)R.",
+    "deep-nesting": b"\x80\x02" + b"]" * 200000 + b".",
+}
+
+
+@pytest.mark.parametrize("content", list(GARBAGE.values()) + _random_garbage(60), ids=list(GARBAGE) +
+                         [f"random{i}" for i in range(60)])
+def test_garbage_pickle_is_a_named_error(tmp_path, content):
+    src = make_rhd(tmp_path / "raw")
+    (src / "evaluation" / "anno_evaluation.pickle").write_bytes(content)
+    with pytest.raises(ConversionError, match=r"anno_evaluation.pickle: record -: field pickle: "):
+        run_conversion(create_converter("rhd"), src, tmp_path / "out", on_error="skip", progress=False)
+
+
+def test_oversized_pickle_is_refused_unread(tmp_path):
+    src = make_rhd(tmp_path / "raw")
+    conv = RHD()
+    conv.max_pickle_bytes = 100
+    with pytest.raises(ConversionError, match=r"anno_training.pickle: record -: field pickle: \d+ bytes, more than the 100"):
+        run_conversion(conv, src, tmp_path / "out", progress=False)
+
+
+@pytest.mark.parametrize("key", ["../../etc/x", -1, 1.5, True, None])
+def test_sample_ids_must_be_non_negative_ints(tmp_path, key):
+    """Image paths are built from the pickle's sample ids: anything but an int id is refused."""
+    src = make_rhd(tmp_path / "raw")
+    path = src / "training" / "anno_training.pickle"
+    with open(path, "rb") as f:
+        anno = pickle.load(f, encoding="latin1")
+    anno[key] = anno.pop(1)
+    path.write_bytes(pickle.dumps(anno, protocol=2))
+    with pytest.raises(ConversionError, match=r"anno_training.pickle: record .*: field pickle: sample id .* is not a "
+                       r"non-negative int"):
+        run_conversion(create_converter("rhd"), src, tmp_path / "out", progress=False)
+
+
+def test_ragged_array_field_is_named(tmp_path):
+    src = make_rhd(tmp_path / "raw")
+    path = src / "training" / "anno_training.pickle"
+    with open(path, "rb") as f:
+        anno = pickle.load(f, encoding="latin1")
+    anno[1]["K"] = [[1.0, 0.0, 160.0], [0.0, 1.0], [0.0, 0.0, 1.0]]
+    path.write_bytes(pickle.dumps(anno, protocol=2))
+    summary = run_conversion(create_converter("rhd"), src, tmp_path / "out", on_error="skip", progress=False)
+    assert (summary.written, summary.skipped) == (2, 1)
+    with open(tmp_path / "out" / "errors.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["record"], r["field"]) for r in rows] == [("1", "K")]
