@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from data_tools.convert.base import json_kind
 from handkit.data import schema
 from handkit.outputs import atomic_output_file
 from handkit.skeleton import HAND_BONES, HAND_JOINT_NAMES, NUM_HAND_JOINTS, SIDES
@@ -112,17 +113,6 @@ def _need(d: dict, key: str, where: str) -> Any:
     return d[key]
 
 
-def _kind(v: Any) -> str:
-    """How a JSON value reads in a message."""
-    if v is None:
-        return "null"
-    if isinstance(v, bool):
-        return "a boolean"
-    if isinstance(v, list):
-        return f"a list of {len(v)}"
-    return {dict: "an object", str: "a string", int: "a number", float: "a number"}.get(type(v), type(v).__name__)
-
-
 def _read_json(path: Path) -> Any:
     """The parsed UTF-8 JSON file ``path`` (a leading BOM is allowed); ValueError naming the file otherwise."""
     data = path.read_bytes()
@@ -142,13 +132,13 @@ def _read_json(path: Path) -> Any:
 def _object(v: Any, where: str) -> dict:
     if isinstance(v, dict):
         return v
-    raise ValueError(f"{where}: is {_kind(v)}, expected an object")
+    raise ValueError(f"{where}: is {json_kind(v)}, expected an object")
 
 
 def _list(v: Any, where: str) -> list:
     if isinstance(v, list):
         return v
-    raise ValueError(f"{where}: is {_kind(v)}, expected a list")
+    raise ValueError(f"{where}: is {json_kind(v)}, expected a list")
 
 
 def _id(d: dict, key: str, where: str) -> int | str:
@@ -156,17 +146,17 @@ def _id(d: dict, key: str, where: str) -> int | str:
     v = _need(d, key, where)
     if isinstance(v, (int, str)) and not isinstance(v, bool):
         return v
-    raise ValueError(f"{where}: field {key!r} is {_kind(v)}, expected an integer id")
+    raise ValueError(f"{where}: field {key!r} is {json_kind(v)}, expected an integer id")
 
 
 def _numbers(d: dict, key: str, n: int, where: str) -> np.ndarray:
     """Field ``key``: a list of exactly ``n`` finite numbers, as float64."""
     v = _need(d, key, where)
     if not isinstance(v, list) or len(v) != n:
-        raise ValueError(f"{where}: field {key!r} is {_kind(v)}, expected a list of {n} numbers")
+        raise ValueError(f"{where}: field {key!r} is {json_kind(v)}, expected a list of {n} numbers")
     bad = next((k for k, x in enumerate(v) if isinstance(x, bool) or not isinstance(x, (int, float))), None)
     if bad is not None:
-        raise ValueError(f"{where}: field {key!r}: entry {bad} is {_kind(v[bad])}, expected a number")
+        raise ValueError(f"{where}: field {key!r}: entry {bad} is {json_kind(v[bad])}, expected a number")
     try:
         a = np.asarray(v, np.float64)
     except OverflowError as e:
@@ -186,7 +176,7 @@ def _size(d: dict, key: str, where: str) -> int:
 def _relpath(v: Any, key: str, where: str) -> str:
     """An image-relative path from the file: a non-empty string that stays under the image root."""
     if not isinstance(v, str) or not v:
-        raise ValueError(f"{where}: field {key!r} is {_kind(v) if v != '' else 'empty'}, expected a relative path")
+        raise ValueError(f"{where}: field {key!r} is {json_kind(v) if v != '' else 'empty'}, expected a relative path")
     try:
         schema.path_under(Path("/image_root"), v, f"{where}: field {key!r}:")
     except ValueError as e:
@@ -223,7 +213,7 @@ def import_coco(path: str | os.PathLike, out: str | os.PathLike, image_root: str
         hk = _object(img.get("handkit", {}), f"{where}: field 'handkit'")
         sid = hk.get("sample_id") or f"coco/{image_id}"
         if not isinstance(sid, str) or sid in seen:
-            what = f"is {_kind(sid)}, expected a string" if not isinstance(sid, str) else \
+            what = f"is {json_kind(sid)}, expected a string" if not isinstance(sid, str) else \
                 f"{sid!r} repeats images[{seen[sid]}]"
             raise ValueError(f"{where}: field 'handkit.sample_id' {what}")
         seen[sid] = i
@@ -274,7 +264,7 @@ def import_coco(path: str | os.PathLike, out: str | os.PathLike, image_root: str
     sam, ins = tables["samples"], tables["instances"]
     root = image_root if image_root is not None else manifest_in.get("image_root", ".")
     if not isinstance(root, (str, os.PathLike)):
-        raise ValueError(f"{path}: field 'handkit_manifest.image_root' is {_kind(root)}, expected a path")  # noqa: TRY004
+        raise ValueError(f"{path}: field 'handkit_manifest.image_root' is {json_kind(root)}, expected a path")  # noqa: TRY004
     manifest = schema.make_manifest(manifest_in.get("dataset", "coco"), sam, image_root=str(root), imported_from=str(path))
     inputs = [path] + ([root] if Path(root).is_absolute() else [])  # a relative root lies inside out
     with schema.atomic_dataset_dir(out, "handkit-data import-coco", inputs=inputs, force=force) as tmp:

@@ -125,6 +125,17 @@ def check_box_inside(box: np.ndarray, width: int, height: int, file, record: str
         raise ConversionError(file, record, "bbox", f"box {[x0, y0, x1, y1]} outside the {width}x{height} image")
 
 
+def json_kind(value: Any) -> str:
+    """How a JSON value reads in an error message: ``null``, ``a boolean``, ``a list of 3``, ``a string``..."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    return {dict: "an object", str: "a string", int: "a number", float: "a number"}.get(type(value), type(value).__name__)
+
+
 def sha256_file(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:

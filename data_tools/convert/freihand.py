@@ -25,24 +25,13 @@ from typing import Any
 import numpy as np
 
 from data_tools.convert import register_converter
-from data_tools.convert.base import ConversionError, Converter, Record, check_finite, image_size
+from data_tools.convert.base import ConversionError, Converter, Record, check_finite, image_size, json_kind
 from handkit.data.schema import STATE_UNKNOWN_VISIBILITY
 from handkit.skeleton import NUM_HAND_JOINTS
 
 VERSIONS = ("gs", "hom", "sample", "auto")
 #: per-sample shape of each JSON file's entries (``mano`` also accepts a flat 61)
 ENTRY_SHAPES = {"K": (3, 3), "xyz": (NUM_HAND_JOINTS, 3), "scale": (), "mano": (1, 61)}
-
-
-def _kind(value: Any) -> str:
-    """How a JSON value reads in a message."""
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, list):
-        return f"a list of {len(value)}"
-    return {dict: "an object", str: "a string", int: "a number", float: "a number"}.get(type(value), type(value).__name__)
 
 
 def read_json(path: Path) -> Any:
@@ -71,10 +60,10 @@ def json_array(value: Any, shape: tuple[int, ...], file: Path, record: str, fiel
         what = f"entry {where}" if where else "the value"
         if depth == len(shape):
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConversionError(file, record, field, f"{what} is {_kind(v)}, expected a number")
+                raise ConversionError(file, record, field, f"{what} is {json_kind(v)}, expected a number")
             return
         if not isinstance(v, list):
-            raise ConversionError(file, record, field, f"{what} is {_kind(v)}, expected a list of {shape[depth]} "
+            raise ConversionError(file, record, field, f"{what} is {json_kind(v)}, expected a list of {shape[depth]} "
                                   f"(shape {shape})")
         if len(v) != shape[depth]:
             raise ConversionError(file, record, field, f"{what} has {len(v)} entries, expected {shape[depth]} "
@@ -121,7 +110,7 @@ class FreiHAND(Converter):
                     raise FileNotFoundError(f"{path}: missing FreiHAND annotation file{hint}")
                 anno[field] = read_json(path)
                 if not isinstance(anno[field], list):
-                    raise ConversionError(path, "-", field, f"top level is {_kind(anno[field])}, expected a list "
+                    raise ConversionError(path, "-", field, f"top level is {json_kind(anno[field])}, expected a list "
                                           "with one entry per sample")
             n = len(anno["K"])
             for field, values in anno.items():
