@@ -36,6 +36,7 @@ from omegaconf import DictConfig, OmegaConf
 from handkit.cli.common import CONF_DIR, register_resolvers
 from handkit.data.schema import read_dataset
 from handkit.metrics.record import write_metrics
+from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 from handkit.pipeline.records import HandRecord, read_records, records_from_dataset
 from handkit.reports.teleop import LOG_FILE, trajectory_plot
 from handkit.teleop import closed_loop, scenarios
@@ -43,7 +44,7 @@ from handkit.teleop.ik import DLSIK
 from handkit.teleop.mapping import MappingConfig, TeleopMapper
 from handkit.teleop.pilots import Dropout, keyframe_pilot, move_pilot, perturb_stream
 from handkit.teleop.robot import RobotModel, build_robot
-from handkit.teleop.scoring import score_run
+from handkit.teleop.scoring import check_scoreable, score_run
 from handkit.teleop.sim import initial_commands, save_log, simulate
 from handkit.teleop.types import ArmCommand
 
@@ -157,13 +158,14 @@ def pilot_stream(cfg: DictConfig, robot: RobotModel, mapping: MappingConfig,
                               swaps, cfg.seed), {}
     perception: dict[str, Any] = {}
     if p.name == "recorded":
-        _, frames = read_records(p.path)
+        _, frames = read_records(p.path, fps=fps)  # played by frame index at the loop's rate
     elif p.name == "dataset":
         frames = records_from_dataset(read_dataset(p.root), fps, p.split, p.sequence, p.unknown_side)
     else:
         if sc.kind != "move":
             raise ValueError(f"pilot=closed_loop renders the move paths only, not scenario={sc.name}")
         truth = move_pilot(sc.shape, reference, sc.duration_s, sc.radius_m, sc.period_s, p.gesture, fps)
+        check_scoreable(len(truth), fps, float(cfg.benchmark.warmup_s), f"pilot={p.name}: scenario={sc.name}")
         estimator = (closed_loop.load_estimator(p.ckpt_path) if p.ckpt_path
                      else closed_loop.untrained_estimator(cfg.seed))
         seq = closed_loop.render_sequence(truth, p.gesture, p.image_size, cfg.seed)
@@ -172,6 +174,7 @@ def pilot_stream(cfg: DictConfig, robot: RobotModel, mapping: MappingConfig,
                       "errors": errors}
     if not frames:
         raise ValueError(f"pilot={p.name}: the stream holds no frame")
+    check_scoreable(len(frames), fps, float(cfg.benchmark.warmup_s), f"pilot={p.name}: the stream")
     return perturb_stream(frames, np.random.default_rng(cfg.seed), p.noise_mm, drops, swaps), perception
 
 
@@ -228,8 +231,7 @@ def render_snapshots(robot: RobotModel, sim_log: dict[str, np.ndarray], out_dir:
 
 def teleop(cfg: DictConfig) -> dict[str, Any]:
     """One teleop run: build the robot and scene, map the pilot stream, simulate, score, write the outputs."""
-    out_dir = Path(cfg.paths.output_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = claim_run_dir(cfg.paths.output_dir, "handkit-teleop")
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     sc = cfg.scenario
     if sc.kind not in ("move", "task") or (sc.kind == "task" and sc.name not in TASKS):
@@ -261,6 +263,9 @@ def teleop(cfg: DictConfig) -> dict[str, Any]:
         details = result.details
     metrics = score_run(sim_log, cfg.benchmark.warmup_s, ideal_path(cfg, start, mapping, len(frames)), task_result)
     metrics |= {f"perception/{k}": v for k, v in perception.get("errors", {}).items()}
+    if metrics.get("coverage") == 0.0:
+        log.warning("pilot=%s: no control frame had a usable hand (coverage 0); the robot only held its start "
+                    "pose, so its tracking error says nothing about teleoperation", cfg.pilot.name)
     save_log(sim_log, out_dir / LOG_FILE)
     trajectory_plot(sim_log, out_dir / "trajectory.png", title=f"{sc.name}: {cfg.pilot.name} pilot, {robot.name}")
     frames_png = render_snapshots(robot, sim_log, out_dir, cfg.render_frames, *cfg.render_size) if cfg.render else []
@@ -298,6 +303,7 @@ def teleop(cfg: DictConfig) -> dict[str, Any]:
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="teleop")
 def main(cfg: DictConfig) -> None:
+    exit_cleanly_on_sigterm()
     teleop(cfg)
 
 

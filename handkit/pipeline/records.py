@@ -16,6 +16,29 @@ hand); ``t`` is the frame time in s; ``joints`` are root-relative (wrist = joint
 origin); ``wrist`` is the absolute wrist position; ``quat`` the palm orientation of
 :func:`handkit.geometry.palm_frame`; ``gesture`` is optional (null). A number may be null,
 read as NaN: a failed estimate, which the teleop mapping treats as a missing hand.
+
+Timing. The header may give the stream's frame rate ``fps`` (frames/s, default
+:data:`DEFAULT_STREAM_FPS`) and ``t0``, the time of frame 0 in s (default 0). Frame ``i``'s nominal
+time is ``t0 + i / fps``; a record's ``t`` is the moment the frame was actually captured, which
+may jitter around it by less than :data:`FRAME_TIME_TOLERANCE` of a frame period (so it can never
+belong to a neighbouring frame). :func:`read_records` (and :func:`write_records`, before writing)
+refuses, naming the file and line, a stream whose
+
+- ``t`` is negative or not finite, or differs from its frame's nominal time by more than the tolerance;
+- frames or times go backwards from one line to the next (they must not decrease), or the records
+  of one frame carry different times;
+- last frame lies more than ``max_duration_s`` (:data:`MAX_STREAM_DURATION_S`) after the start, or
+  whose records leave a gap (from the start to the first record, or between two records) longer
+  than ``max_gap_s`` (:data:`MAX_RECORD_GAP_S`): a frame index of 5 000 000 is refused instead of
+  becoming five million empty frames.
+
+Frame drives, time is checked. The teleop loop consumes a stream *by frame index*: control frame
+``i`` of the fixed-rate servo loop (``benchmark.frame_rate``, ROBOT.md §5) gets the records whose
+``frame`` is ``i``, and an index with no record is a frame with no hand (the mapping holds). ``t``
+is not used to place records (a jittered capture time stays in its slot, and resampling by time
+would merge or drop frames); it is validated against the frame index instead, so the two can never
+disagree by more than half a frame. A stream whose header rate differs from the loop's rate is
+refused (it would otherwise be replayed faster or slower than it was captured).
 """
 
 from __future__ import annotations
@@ -49,6 +72,20 @@ RECORD_FIELDS: tuple[tuple[str, tuple[int, ...] | None], ...] = (
     ("quat", (4,)),
     ("gesture", None),
 )
+#: Frame rate (frames/s) of a stream file whose header has no ``fps``: the teleop benchmark's 30 Hz.
+DEFAULT_STREAM_FPS = 30.0
+#: Longest stream accepted, s: the last frame's nominal time after ``t0``. Ten minutes covers
+#: every teleop scenario (the paper's tasks take < 100 s) with room; a longer capture is refused
+#: (pass ``max_duration_s``) rather than simulated for hours.
+MAX_STREAM_DURATION_S = 600.0
+#: Longest stretch without any record, s: from the stream start to the first record, or between
+#: two consecutive records (a pilot out of view for a minute is a broken capture, not a pause).
+MAX_RECORD_GAP_S = 60.0
+#: A record's ``t`` may differ from its frame's nominal time ``t0 + frame / fps`` by at most this
+#: fraction of a frame period (the scripted pilots' capture jitter is clipped to 0.45).
+FRAME_TIME_TOLERANCE = 0.5
+#: The records of one frame share its capture time up to this, s.
+SAME_FRAME_TIME_TOL_S = 1e-6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,18 +207,112 @@ def record_from_dict(obj: Any, where: str = "record") -> HandRecord:
     )
 
 
+class StreamTiming:
+    """Checks the timing of a record stream line by line (see the module docstring, "Timing").
+
+    ``fps`` frames/s, ``t0`` the time of frame 0 (s); ``max_duration_s`` / ``max_gap_s`` bound the
+    last frame's time after the start and the stretch without a record. :meth:`check` raises
+    ValueError naming ``where`` (e.g. ``"file.jsonl:3"``).
+    """
+
+    def __init__(self, fps: float = DEFAULT_STREAM_FPS, t0: float = 0.0,
+                 max_duration_s: float = MAX_STREAM_DURATION_S, max_gap_s: float = MAX_RECORD_GAP_S):
+        for name, value, positive in (("fps", fps, True), ("t0", t0, False), ("max_duration_s", max_duration_s, True),
+                                      ("max_gap_s", max_gap_s, True)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or (
+                value <= 0 if positive else value < 0
+            ):
+                raise ValueError(
+                    f"StreamTiming.{name}: expected a finite {'positive' if positive else 'non-negative'} number, "
+                    f"got {value!r}"
+                )
+        self.fps, self.t0 = float(fps), float(t0)
+        self.max_duration_s, self.max_gap_s = float(max_duration_s), float(max_gap_s)
+        self.prev: tuple[int, float] | None = None  # (frame, t) of the last record checked
+
+    @classmethod
+    def from_header(cls, header: dict[str, Any], where: str, fps: float | None = None,
+                    max_duration_s: float = MAX_STREAM_DURATION_S,
+                    max_gap_s: float = MAX_RECORD_GAP_S) -> StreamTiming:
+        """The timing of a stream with this ``header`` (its ``fps`` / ``t0`` keys). ``fps``, when
+        given, is the rate the consumer plays the stream at: a header rate that differs is refused,
+        and a header without one is read at it."""
+        values = {}
+        for key, positive in (("fps", True), ("t0", False)):
+            if key not in header:
+                continue
+            v = header[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (
+                v <= 0 if positive else v < 0
+            ):
+                raise ValueError(
+                    f"{where}: field {key!r} must be a finite {'positive' if positive else 'non-negative'} "
+                    f"number, got {v!r}"
+                )
+            values[key] = float(v)
+        if fps is not None and "fps" in values and not math.isclose(values["fps"], fps, rel_tol=1e-9):
+            raise ValueError(
+                f"{where}: the stream was captured at fps {values['fps']:g} but is to be played at {fps:g} "
+                "frames/s; resample it or set the loop's frame rate to match"
+            )
+        rate = values.get("fps", DEFAULT_STREAM_FPS if fps is None else fps)
+        return cls(rate, values.get("t0", 0.0), max_duration_s, max_gap_s)
+
+    def check(self, frame: int, t: float, where: str) -> None:
+        """Check the next record (frame index, time s) of the stream."""
+        period = 1.0 / self.fps
+        if not math.isfinite(t) or t < 0:
+            raise ValueError(f"{where}: field 't' must be a finite non-negative time (s), got {t!r}")
+        if frame > self.max_duration_s * self.fps + 1e-9:  # compared as numbers: a huge int cannot overflow
+            seconds = frame / self.fps if frame < 10**15 else math.inf
+            raise ValueError(
+                f"{where}: frame {frame} lies {seconds:.6g} s into the stream (fps {self.fps:g}), past the "
+                f"longest stream accepted ({self.max_duration_s:g} s, MAX_STREAM_DURATION_S / max_duration_s)"
+            )
+        nominal = self.t0 + frame * period
+        if self.prev is None:
+            gap, since = frame * period, "the stream start"
+        else:
+            prev_frame, prev_t = self.prev
+            if frame < prev_frame:
+                raise ValueError(f"{where}: frame {frame} comes after frame {prev_frame}; frames must not decrease")
+            if t < prev_t - (SAME_FRAME_TIME_TOL_S if frame == prev_frame else 0.0):
+                raise ValueError(f"{where}: t = {t!r} s comes after t = {prev_t!r} s; times must not decrease")
+            if frame == prev_frame and abs(t - prev_t) > SAME_FRAME_TIME_TOL_S:
+                raise ValueError(
+                    f"{where}: t = {t!r} s, but an earlier record of frame {frame} has t = {prev_t!r} s; "
+                    "the records of one frame share its time"
+                )
+            gap, since = (frame - prev_frame) * period, f"the previous record (frame {prev_frame})"
+        if gap > self.max_gap_s:
+            raise ValueError(
+                f"{where}: frame {frame} comes {gap:.6g} s after {since}; more than {self.max_gap_s:g} s without a "
+                "record (MAX_RECORD_GAP_S / max_gap_s) is refused"
+            )
+        if abs(t - nominal) > FRAME_TIME_TOLERANCE * period + 1e-9:
+            raise ValueError(
+                f"{where}: t = {t!r} s does not match frame {frame}, whose time is t0 + frame / fps = {nominal:.6g} s "
+                f"(t0 {self.t0:g}, fps {self.fps:g}; tolerance {FRAME_TIME_TOLERANCE:g} frame)"
+            )
+        self.prev = (frame, t)
+
+
 def write_records(path: str | os.PathLike, frames: Sequence[Sequence[HandRecord]], **meta: Any) -> Path:
     """Write a stream (frames of records) as JSON Lines with a header line; atomic (temp file +
-    rename). ``meta`` (JSON-serialisable) goes into the header. Returns the path."""
+    rename). ``meta`` (JSON-serialisable) goes into the header; its ``fps`` / ``t0`` set the
+    stream's timing, which is checked as :func:`read_records` does, so that nothing is written that
+    would be refused when read. Returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     header = {"schema": RECORD_SCHEMA, "version": RECORD_SCHEMA_VERSION, **meta}
+    timing = StreamTiming.from_header(header, where=f"write_records({path}): header")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(json.dumps(header) + "\n")
-            for recs in frames:
-                for rec in recs:
+            for i, recs in enumerate(frames):
+                for j, rec in enumerate(recs):
+                    timing.check(rec.frame, rec.t, f"write_records({path}): frames[{i}][{j}]")
                     f.write(json.dumps(record_to_dict(rec), allow_nan=False) + "\n")
         os.replace(tmp, path)
     except BaseException:
@@ -190,11 +321,22 @@ def write_records(path: str | os.PathLike, frames: Sequence[Sequence[HandRecord]
     return path
 
 
-def read_records(path: str | os.PathLike) -> tuple[dict[str, Any], list[list[HandRecord]]]:
+def read_records(
+    path: str | os.PathLike,
+    fps: float | None = None,
+    max_duration_s: float = MAX_STREAM_DURATION_S,
+    max_gap_s: float = MAX_RECORD_GAP_S,
+) -> tuple[dict[str, Any], list[list[HandRecord]]]:
     """Read and validate a stream file -> (header, frames); frames[i] holds the records whose
-    ``frame`` is i (empty where none). Errors name the file, line number and field."""
+    ``frame`` is i (empty where none). Errors name the file, line number and field.
+
+    The timing is checked as the module docstring says ("Timing"). ``fps`` is the rate the caller
+    plays the stream at (the teleop loop's frame rate): a header ``fps`` that differs is refused, a
+    header without one is read at it (at :data:`DEFAULT_STREAM_FPS` when None too).
+    """
     path = Path(path)
     header: dict[str, Any] | None = None
+    timing: StreamTiming | None = None
     records: list[HandRecord] = []
     with open(path, encoding="utf-8") as f:
         for lineno, line in enumerate(f, start=1):
@@ -213,8 +355,11 @@ def read_records(path: str | os.PathLike) -> tuple[dict[str, Any], list[list[Han
                         f"{where}: field 'version' is {obj.get('version')!r}, this reader supports {RECORD_SCHEMA_VERSION!r}"
                     )
                 header = obj
+                timing = StreamTiming.from_header(header, where, fps, max_duration_s, max_gap_s)
                 continue
-            records.append(record_from_dict(obj, where))
+            rec = record_from_dict(obj, where)
+            timing.check(rec.frame, rec.t, where)
+            records.append(rec)
     if header is None:
         raise ValueError(f"{path}: empty file, no header line")
     num_frames = 1 + max((r.frame for r in records), default=-1)
@@ -235,20 +380,30 @@ def records_from_dataset(
     split: str | None = None,
     sequence: str | None = None,
     unknown_side: str = "right",
+    max_duration_s: float = MAX_STREAM_DURATION_S,
 ) -> list[list[HandRecord]]:
     """Hand sequences from a unified-format dataset: each sample (ordered by frame index, then
     sample id) is a frame at ``t = position / fps``; each hand instance with all 21 kp3d joints
     in the colour camera frame becomes a record (score 1, instance gesture or else the sample's).
-    ``split`` / ``sequence`` select samples; hands of unknown side are given ``unknown_side``."""
+    ``split`` / ``sequence`` select samples; hands of unknown side are given ``unknown_side``.
+    A selection longer than ``max_duration_s`` at ``fps`` is refused (select a ``sequence``)."""
     if unknown_side not in RECORD_SIDES:
         raise ValueError(
             f"records_from_dataset: unknown_side must be one of {RECORD_SIDES}, got {unknown_side!r}"
         )
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+        raise ValueError(f"records_from_dataset: fps must be a finite positive number, got {fps!r}")
     samples = ds.samples.to_pandas()
     if split is not None:
         samples = samples[samples["split"] == split]
     if sequence is not None:
         samples = samples[samples["sequence"] == sequence]
+    if (len(samples) - 1) / fps > max_duration_s:
+        raise ValueError(
+            f"records_from_dataset: split={split!r} sequence={sequence!r} holds {len(samples)} samples, "
+            f"{(len(samples) - 1) / fps:.6g} s at {fps:g} frames/s: longer than the longest stream accepted "
+            f"({max_duration_s:g} s, MAX_STREAM_DURATION_S); select one sequence"
+        )
     samples = samples.assign(_fi=samples["frame_index"].fillna(-1)).sort_values(
         ["_fi", "sample_id"], kind="stable"
     )

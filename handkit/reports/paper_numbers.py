@@ -4,13 +4,16 @@ These are the published numbers, kept as references to compare against; handkit'
 always come from metrics files.
 """
 
-#: Paper A, Fig. 9: 3D PCK on FreiHAND of the 3DHandPoseNet ablation (AUC over 20-50 mm).
+#: Paper A, Fig. 9: the "3D PCK" of the 3DHandPoseNet ablation, trained and tested on FreiHAND. The paper
+#: names 3D PCK and its AUC over 20-50 mm as its metrics but not which one (or which threshold) Fig. 9 shows.
 POSE3D_ABLATION_FIG9: dict[str, float] = {
     "pose3d_baseline": 0.893,
     "pose3d_cascade": 0.929,
     "pose3d_bone": 0.938,
     "pose3d_full": 0.955,
 }
+#: What the Fig. 9 numbers measure (the tables' column name for them).
+POSE3D_ABLATION_FIG9_METRIC = "paper A Fig. 9: 3D PCK (FreiHAND, threshold not stated)"
 POSE3D_ABLATION_LABELS: dict[str, str] = {
     "pose3d_baseline": "baseline (2 HG + res + 2 FC)",
     "pose3d_cascade": "+cascade",
@@ -53,6 +56,25 @@ FUSION_LABELS: dict[str, str] = {
 TELEOP_TABLE_B8: dict[str, float] = {
     "track_mean_mm": 9.3,
     "latency_ms": 680.0,
+}
+#: What each teleop error measures (SPEC §6-7, ROBOT.md §5), for the tables' column notes. The
+#: paper's figure comes from its real system: a pilot's hand seen by the camera drives the robot on
+#: the circle-tracking test, so it covers the whole chain (SPEC §6 "Evaluation"); SPEC does not
+#: say more precisely against which reference path it was taken.
+TELEOP_MEASURES: dict[str, str] = {
+    "paper": (
+        "mean tracking error and delay of the paper's real robot on its circle-tracking test, end to end "
+        "from the pilot's hand (camera, perception, mapping, robot)"
+    ),
+    "ours_servo": (
+        "our simulated robot's TCP against its commanded target, ||target - actual TCP|| after the warm-up, "
+        "pooled over the arms: IK residual + servo / simulation error only, blind to the pilot's hand"
+    ),
+    "ours_e2e": (
+        "our simulated robot's TCP against the pilot's ideal human-scaled path at the control frames after the "
+        "warm-up, pooled over the arms (perception + mapping + IK + servo), and the best-fit shift between the "
+        "two (0-500 ms grid)"
+    ),
 }
 #: Paper B, teleoperation tasks: every trial succeeded within this many seconds.
 TELEOP_TASK_LIMITS_S: dict[str, float] = {

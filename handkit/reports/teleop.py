@@ -1,9 +1,17 @@
-"""Teleoperation report: the Table B-VIII analogue (paper B) from teleop runs' metrics files and a
-commanded-vs-achieved trajectory plot like paper B's Fig. 9.
+"""Teleoperation report: the Table B-VIII analogue (paper B) from teleop runs' metrics files, a
+closed-loop (perception pilot) table, and a commanded-vs-achieved trajectory plot like paper B's Fig. 9.
 
 A teleop run folder holds ``metrics.json`` (``handkit.metrics.record`` envelope with ``kind:
 "teleop"``, ``scenario``, ``pilot``, ``mapping``, ``benchmark`` and ``metrics`` = the flat dict of
 :func:`handkit.teleop.scoring.score_run`) and the simulation log ``log.npz``.
+
+Column names say what each number measures, because ours and the paper's are different things:
+``TCP vs command`` is our simulated robot against its commanded target (IK + servo error, blind to
+the pilot's hand), ``TCP vs pilot path`` our robot against the pilot's ideal human-scaled path (end
+to end: perception + mapping + IK + servo; only where that path is known), and the paper's figure
+is the end-to-end circle-tracking error of its real system. Every error sits beside the hand
+coverage and the missed-hand count: a held frame keeps the last target, which the robot tracks
+well, so lost hands would otherwise look like good tracking.
 """
 
 from __future__ import annotations
@@ -21,14 +29,26 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from handkit.reports.paper_numbers import TELEOP_TABLE_B8, TELEOP_TASK_LIMITS_S
-from handkit.reports.tables import collect_runs, write_table
+from handkit.reports.paper_numbers import TELEOP_MEASURES, TELEOP_TABLE_B8, TELEOP_TASK_LIMITS_S
+from handkit.reports.plots import save_figure
+from handkit.reports.tables import collect_runs, ordering_note, write_table
 from handkit.teleop.scoring import log_arms
 
 #: The simulation log a teleop run folder holds beside its metrics file.
 LOG_FILE = "log.npz"
 #: Mapping gains shown in the table's ``gains`` column (SPEC §6: k_p, k_o, k_g), when present.
 GAIN_KEYS = ("kp", "ko", "kg")
+#: Column names: each says what its number measures (see the module docstring).
+COL_COVERAGE = "hand coverage %"
+COL_MISSED = "missed hands"
+COL_CMD_MEAN = "TCP vs command mean mm"
+COL_CMD_RMS = "TCP vs command RMS mm"
+COL_CMD_MAX = "TCP vs command max mm"
+COL_E2E_MEAN = "TCP vs pilot path mean mm (end-to-end)"
+COL_LAG = "command->TCP lag ms"
+COL_DELAY = "pilot->TCP delay ms (end-to-end)"
+#: The paper's circle row and the scenario it is compared with.
+PAPER_CIRCLE_SCENARIO = "circle"
 
 
 def _disturbance(d: Mapping[str, Any]) -> str:
@@ -73,14 +93,48 @@ def distinct_benchmarks(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return distinct
 
 
+def hand_coverage(rec: Mapping[str, Any]) -> tuple[float | None, int | None]:
+    """(coverage in [0, 1], missed hands) of a teleop record: the ``coverage`` / ``hands_missed``
+    of :func:`handkit.teleop.scoring.score_run`, or for a run scored before those existed, from its
+    hold / missing-command counters, its frame count and its arms; (None, None) when unknown."""
+    m = rec.get("metrics", {})
+    if m.get("coverage") is not None and m.get("hands_missed") is not None:
+        return float(m["coverage"]), int(m["hands_missed"])
+    frames = (rec.get("summary") or {}).get("frames")
+    arms = [k.split("/")[0] for k in m if k.endswith("/track_mean_mm")]
+    if frames and arms and "counts/hold_command" in m and "counts/missing_command" in m:
+        missed = int(m["counts/hold_command"]) + int(m["counts/missing_command"])
+        return (frames * len(arms) - missed) / (frames * len(arms)), missed
+    return None, None
+
+
+def _percent(value: float | None) -> float | None:
+    return None if value is None else 100.0 * value
+
+
+def _number(value: Any) -> float | None:
+    """A finite float, or None."""
+    if value is None or isinstance(value, (bool, str)):
+        return None
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def _arm_mean(m: Mapping[str, Any], key: str) -> float | None:
+    """Mean over the arms of ``<arm>/<key>`` (None when no arm has it)."""
+    values = [m[f"{a}/{key}"] for a in ("left", "right") if m.get(f"{a}/{key}") is not None]
+    return float(np.mean(values)) if values else None
+
+
 def _paper_rows() -> list[dict[str, Any]]:
-    """Paper B's teleoperation figures (Table B-VIII, SPEC §6) as table rows."""
+    """Paper B's teleoperation figures (Table B-VIII, SPEC §6) as table rows, in the columns that
+    measure what the paper measured (its end-to-end error and delay; no servo-only figure)."""
     rows = [
         {
             "run": "paper B (Table B-VIII)",
-            "scenario": "circle",
-            "track mean mm": TELEOP_TABLE_B8["track_mean_mm"],
-            "latency ms": TELEOP_TABLE_B8["latency_ms"],
+            "scenario": PAPER_CIRCLE_SCENARIO,
+            COL_E2E_MEAN: TELEOP_TABLE_B8["track_mean_mm"],
+            COL_DELAY: TELEOP_TABLE_B8["latency_ms"],
         }
     ]
     for scenario, limit in TELEOP_TASK_LIMITS_S.items():
@@ -95,12 +149,73 @@ def _paper_rows() -> list[dict[str, Any]]:
     return rows
 
 
-def teleop_b8(records: list[dict[str, Any]], out_dir: Path, mix_benchmarks: bool = False) -> list[Path]:
+def _relation(ours: float, paper: float) -> str:
+    return "<" if round(ours, 6) < round(paper, 6) else (">" if round(ours, 6) > round(paper, 6) else "=")
+
+
+def _circle_vs_paper(ours: list[dict[str, Any]]) -> list[str]:
+    """Per pilot kind: the mean end-to-end circle error and delay of our circle rows against the
+    paper's (``<`` / ``>`` / ``=``), or why they were not compared."""
+    circle = [r for r in ours if r.get("scenario") == PAPER_CIRCLE_SCENARIO]
+    pilots = list(dict.fromkeys(str(r.get("pilot") or "?") for r in circle))
+    parts = []
+    for col, paper_key, what in ((COL_E2E_MEAN, "track_mean_mm", "end-to-end circle error, mm"),
+                                 (COL_DELAY, "latency_ms", "end-to-end delay, ms")):
+        paper = TELEOP_TABLE_B8[paper_key]
+        found = []
+        for pilot in pilots:
+            values = [v for v in (_number(r.get(col)) for r in circle if str(r.get("pilot") or "?") == pilot)
+                      if v is not None]
+            if values:
+                mean = float(np.mean(values))
+                found.append(f"ours ({pilot} pilot) {mean:.3g} (mean of {len(values)} run(s)) "
+                             f"{_relation(mean, paper)} paper {paper:g}")
+        parts.append(f"{what}: " + (", ".join(found) if found else
+                                    f"not compared (no {PAPER_CIRCLE_SCENARIO} run with a known pilot path)"))
+    return parts
+
+
+def paper_comparison_notes(rows: list[dict[str, Any]]) -> list[str]:
+    """Note lines comparing our rows with the paper's, computed from the table rows.
+
+    1. Task order: :func:`~handkit.reports.tables.ordering_note` over the task scenarios, our mean
+       time to success against the paper's bounds (the paper gives only ``< limit``, so its order
+       is the order of the bounds).
+    2. Ours vs the paper per figure: the circle runs' mean end-to-end error and delay against the
+       paper's (``<`` / ``>``; "no run" when none has the end-to-end figure), and for each task
+       whether the paper's result (every trial succeeded within the limit) reproduced.
+    """
+    ours = [r for r in rows if not str(r["run"]).startswith("paper")]
+    tasks = []
+    for scenario, limit in TELEOP_TASK_LIMITS_S.items():
+        for r in ours:
+            if r.get("scenario") == scenario:
+                tasks.append((scenario, _number(r.get("time to success s")), limit))
+    notes = [ordering_note("time to success s (paper: its upper bounds)", tasks, subject="task order")]
+    parts = _circle_vs_paper(ours)
+    for scenario, limit in TELEOP_TASK_LIMITS_S.items():
+        runs = [r for r in ours if r.get("scenario") == scenario]
+        if not runs:
+            parts.append(f"{scenario}: not compared (no run)")
+            continue
+        ok = sum(1 for r in runs if r.get("success") == "yes"
+                 and (_number(r.get("time to success s")) or np.inf) < limit)
+        parts.append(f"{scenario}: {ok}/{len(runs)} of our runs succeeded within the paper's {limit:g} s (paper: all "
+                     f"trials) -> paper's result reproduced: {'yes' if ok == len(runs) else 'no'}")
+    notes.append("ours vs the paper (computed from the rows above): " + "; ".join(parts) + ".")
+    return notes
+
+
+def teleop_b8(
+    records: list[dict[str, Any]], out_dir: Path, mix_benchmarks: bool = False, force: bool = False
+) -> list[Path]:
     """Table B-VIII analogue: one row per teleop run, paper B's rows below, and a trajectory plot
-    (``teleop_trajectory_NN.png``) per run folder that holds a ``log.npz``.
+    (``teleop_trajectory_NN.png``) per run folder that holds a ``log.npz``; with closed-loop
+    (perception pilot) runs also the table ``teleop_closed_loop`` (:func:`closed_loop_rows`).
 
     Runs scored with different fixed ``benchmark`` settings (servo gains, gravity compensation,
     contacts) are refused unless ``mix_benchmarks``; then a ``benchmark`` column numbers them.
+    Every file goes through the output guard; ``force`` overwrites files no handkit tool wrote.
     """
     if not records:
         raise ValueError("teleop report: no runs given")
@@ -117,6 +232,7 @@ def teleop_b8(records: list[dict[str, Any]], out_dir: Path, mix_benchmarks: bool
     rows, paths = [], []
     for i, rec in enumerate(records):
         m, run_dir = rec["metrics"], Path(rec["run_dir"])
+        coverage, missed = hand_coverage(rec)
         row = {
             "run": run_dir.name,
             "scenario": rec.get("scenario"),
@@ -124,10 +240,14 @@ def teleop_b8(records: list[dict[str, Any]], out_dir: Path, mix_benchmarks: bool
             "gains": _gains(rec.get("mapping", {})),
             "disturbance": _disturbance(rec.get("disturbance") or {}),
             "seed": rec.get("summary", {}).get("seed"),
-            "track mean mm": m.get("track_mean_mm"),
-            "track RMS mm": m.get("track_rms_mm"),
-            "track max mm": m.get("track_max_mm"),
-            "latency ms": m.get("latency_ms"),
+            COL_COVERAGE: _percent(coverage),
+            COL_MISSED: missed,
+            COL_CMD_MEAN: m.get("track_mean_mm"),
+            COL_CMD_RMS: m.get("track_rms_mm"),
+            COL_CMD_MAX: m.get("track_max_mm"),
+            COL_E2E_MEAN: m.get("e2e_mean_mm"),
+            COL_LAG: m.get("latency_ms"),
+            COL_DELAY: m.get("e2e_latency_ms"),
             "processing ms": m.get("processing_mean_ms"),
             "success": _success(m.get("task/success")),
             "time to success s": m.get("task/time_to_success_s"),
@@ -141,49 +261,138 @@ def teleop_b8(records: list[dict[str, Any]], out_dir: Path, mix_benchmarks: bool
                     log,
                     out_dir / f"teleop_trajectory_{i:02d}.png",
                     title=f"{run_dir.name}: {row['scenario']}",
+                    force=force,
                 )
             row["trajectory plot"] = png.name
             paths.append(png)
         rows.append(row)
-    df = pd.DataFrame(rows + _paper_rows()).astype({"clamps": "Int64", "seed": "Int64"})
+    all_rows = rows + _paper_rows()
+    df = pd.DataFrame(all_rows).astype({"clamps": "Int64", "seed": "Int64", COL_MISSED: "Int64"})
     notes = [
         (
-            "ours: EE tracking error ||target - actual TCP|| after the warm-up, pooled over the arms; latency = "
-            "best-fit shift of the achieved path (0-500 ms grid, 2 ms steps), mean over the arms; processing = mean "
-            "wall time of mapping + IK per control frame (handkit.teleop.scoring)."
+            f"ours, `{COL_COVERAGE}` / `{COL_MISSED}`: control frames (all of the run, warm-up included, pooled over "
+            "the arms) whose command came from a usable pilot hand / that held the last command because the hand "
+            "was missing, NaN, low-score or degenerate (the errors of held frames look good: the robot tracks a "
+            "frozen target)."
         ),
         (
-            "paper: paper B, Table B-VIII (circle tracking: 9.3 mm, 0.68 s delay) and its task trials (box carry "
-            "< 100 s, cup insertion < 90 s, all successful); the paper's robot and pilot are real, ours simulated."
+            f"ours, `{COL_CMD_MEAN}` (RMS, max): {TELEOP_MEASURES['ours_servo']}; `{COL_LAG}`: best-fit shift from "
+            "the commanded to the achieved path (0-500 ms grid, 2 ms steps), mean over the arms."
         ),
+        (
+            f"ours, `{COL_E2E_MEAN}` / `{COL_DELAY}`: {TELEOP_MEASURES['ours_e2e']}; empty where the pilot's path "
+            "is unknown (recorded / dataset pilots, task scenarios); the delay grid ends at 500 ms, below the "
+            "paper's 680 ms. processing = mean wall time of mapping + IK per control frame (handkit.teleop.scoring)."
+        ),
+        (
+            f"paper: paper B, Table B-VIII: {TELEOP_MEASURES['paper']} (9.3 mm, 0.68 s delay), put in the "
+            "end-to-end columns; it has no servo-only figure. Its task trials: box carry < 100 s, cup insertion "
+            "< 90 s, all successful. The paper's robot and pilot are real, ours simulated."
+        ),
+        *paper_comparison_notes(all_rows),
     ]
     if len(benchmarks) == 1:
         notes.append(f"benchmark settings (all runs): `{json.dumps(benchmarks[0], sort_keys=True)}`")
     else:
         notes += [f"benchmark {j}: `{json.dumps(b, sort_keys=True)}`" for j, b in enumerate(benchmarks)]
     notes.append("runs: " + ", ".join(f"`{r['run_dir']}`" for r in records))
-    return (
+    paths = (
         write_table(
             df,
             out_dir,
             "teleop_b8",
             "Teleoperation tracking, latency and tasks (paper B, Table B-VIII)",
             notes,
+            force=force,
         )
         + paths
     )
+    closed = [rec for rec in records if rec.get("pilot") == "closed_loop"]
+    if closed:
+        paths += closed_loop_table(closed, out_dir, force=force)
+    return paths
+
+
+def closed_loop_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per closed-loop (perception pilot) run: the perception errors and how many hands it
+    estimated, the hand coverage the mapping saw, and the robot's errors against the command and
+    against the pilot's path; paper B's circle row last."""
+    rows = []
+    for rec in records:
+        m = rec["metrics"]
+        coverage, missed = hand_coverage(rec)
+        estimated, lost = m.get("perception/hands_estimated"), m.get("perception/hands_missed")
+        seen = None
+        if estimated is not None and lost is not None and estimated + lost > 0:
+            seen = estimated / (estimated + lost)
+        rows.append({
+            "run": Path(rec["run_dir"]).name,
+            "scenario": rec.get("scenario"),
+            "perception": rec.get("perception"),
+            "seed": rec.get("summary", {}).get("seed"),
+            "perceived hands %": _percent(seen),
+            "perception missed hands": lost,
+            "wrist err mean mm": m.get("perception/wrist_err_mean_mm"),
+            "pose EPE mm": m.get("perception/pose_epe_mm"),
+            COL_COVERAGE: _percent(coverage),
+            COL_MISSED: missed,
+            COL_CMD_MEAN: m.get("track_mean_mm"),
+            "command vs pilot path mean mm": _arm_mean(m, "mapping_mean_mm"),
+            COL_E2E_MEAN: m.get("e2e_mean_mm"),
+            COL_DELAY: m.get("e2e_latency_ms"),
+            "network": rec.get("perception_network"),
+        })
+    rows.append({"run": "paper B (Table B-VIII)", "scenario": PAPER_CIRCLE_SCENARIO,
+                 COL_E2E_MEAN: TELEOP_TABLE_B8["track_mean_mm"], COL_DELAY: TELEOP_TABLE_B8["latency_ms"]})
+    return rows
+
+
+def closed_loop_table(records: list[dict[str, Any]], out_dir: Path, force: bool = False) -> list[Path]:
+    """``teleop_closed_loop`` md / tex / csv: :func:`closed_loop_rows` with notes on what each column measures."""
+    rows = closed_loop_rows(records)
+    df = pd.DataFrame(rows).astype(
+        {"seed": "Int64", COL_MISSED: "Int64", "perception missed hands": "Int64"}
+    )
+    ours = [r | {"pilot": "closed_loop"} for r in rows if not str(r["run"]).startswith("paper")]
+    parts = _circle_vs_paper(ours)
+    untrained = sum(1 for r in ours if r.get("perception") == "untrained")
+    notes = [
+        ("perception (handkit.teleop.closed_loop): `perceived hands %` / `perception missed hands` = pilot hands the "
+         "network + depth turned into a record, of the rendered ones; `wrist err` / `pose EPE` over the perceived "
+         "hands, camera mm, against the rendered truth."),
+        (f"`{COL_COVERAGE}` / `{COL_MISSED}`: control frames whose command came from a usable hand / that held "
+         "(perception gave none, or an invalid one), all frames, pooled over the arms."),
+        (f"`{COL_CMD_MEAN}`: {TELEOP_MEASURES['ours_servo']}; `command vs pilot path`: the commanded target against "
+         "the pilot's ideal path (perception + mapping error), mean over the arms; "
+         f"`{COL_E2E_MEAN}` / `{COL_DELAY}`: {TELEOP_MEASURES['ours_e2e']}."),
+        f"paper: paper B, Table B-VIII: {TELEOP_MEASURES['paper']}.",
+        "ours vs the paper (computed from the rows above): " + "; ".join(parts) + ".",
+    ]
+    if untrained:
+        notes.append(f"{untrained} run(s) used an untrained stand-in network (perception = untrained): their "
+                     "errors measure the loop, not a pose estimator.")
+    notes.append("runs: " + ", ".join(f"`{r['run_dir']}`" for r in records))
+    return write_table(df, out_dir, "teleop_closed_loop",
+                       "Closed-loop teleoperation: perception pilot -> robot (paper B, Table B-VIII)", notes,
+                       force=force)
 
 
 def teleop_table(
-    run_dirs: Iterable[str | os.PathLike], out_dir: str | os.PathLike, mix_benchmarks: bool = False
+    run_dirs: Iterable[str | os.PathLike],
+    out_dir: str | os.PathLike,
+    mix_benchmarks: bool = False,
+    force: bool = False,
 ) -> list[Path]:
     """:func:`teleop_b8` over the teleop runs found under ``run_dirs`` (run or sweep folders)."""
-    return teleop_b8(collect_runs(run_dirs), Path(out_dir), mix_benchmarks=mix_benchmarks)
+    return teleop_b8(collect_runs(run_dirs), Path(out_dir), mix_benchmarks=mix_benchmarks, force=force)
 
 
-def trajectory_plot(log: Mapping[str, np.ndarray], out_png: str | os.PathLike, title: str = "") -> Path:
+def trajectory_plot(
+    log: Mapping[str, np.ndarray], out_png: str | os.PathLike, title: str = "", force: bool = False
+) -> Path:
     """Paper B Fig. 9 style: commanded (target) vs achieved (TCP) EE position per axis over time,
-    and the 3D path (equal axis scales), one row per arm; positions in mm in the robot base frame."""
+    and the 3D path (equal axis scales), one row per arm; positions in mm in the robot base frame.
+    Saved through the output guard (:func:`handkit.reports.plots.save_figure`)."""
     arms = log_arms(log)
     t = np.asarray(log["t"])
     fig = plt.figure(figsize=(14.0, 3.2 * len(arms)), dpi=110)
@@ -217,8 +426,4 @@ def trajectory_plot(log: Mapping[str, np.ndarray], out_png: str | os.PathLike, t
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_figure(fig, Path(out_png), force=force)

@@ -20,6 +20,7 @@ Units: mm in the colour camera frame (x right, y down, z forward), image px, sec
 from __future__ import annotations
 
 import dataclasses
+import pickle
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -162,6 +163,11 @@ def load_estimator(ckpt_path: str | Path) -> PoseEstimator:
     rebuilds the network and gives the data settings (input size, heatmap stride, crop enlargement,
     canonical side) and the target normalisation (scale bone). Only the network's weights
     (``model.*`` of the task's state dict) are loaded, strictly.
+
+    The file is read with ``torch.load(weights_only=True)``, as ``handkit-eval`` / ``handkit-export``
+    do: tensors and plain containers / numbers / strings only, so a crafted checkpoint cannot run
+    code here. A Lightning checkpoint of this project (state dict, optimiser and scheduler states,
+    loop and callback states, plain hyper-parameters) loads that way; anything else is refused.
     """
     ckpt = Path(ckpt_path)
     if not ckpt.is_file():
@@ -171,8 +177,21 @@ def load_estimator(ckpt_path: str | Path) -> PoseEstimator:
         raise FileNotFoundError(f"pilot.ckpt_path: no config.yaml in any folder above {ckpt}")
     run = OmegaConf.to_container(OmegaConf.load(config), resolve=True)
     net = create_model(**{k: v for k, v in run["model"].items() if k != "_target_"})
-    state = torch.load(ckpt, map_location="cpu", weights_only=False)["state_dict"]
-    net.load_state_dict({k.removeprefix("model."): v for k, v in state.items() if k.startswith("model.")})
+    try:
+        saved = torch.load(ckpt, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        raise ValueError(
+            f"pilot.ckpt_path: {ckpt} holds objects other than tensors and plain containers; refusing to "
+            f"unpickle it (torch.load weights_only=True): {str(e).splitlines()[0]}"
+        ) from e
+    except (RuntimeError, EOFError, OSError) as e:
+        raise ValueError(f"pilot.ckpt_path: {ckpt} is not a readable torch checkpoint ({e})") from e
+    state = saved.get("state_dict") if isinstance(saved, dict) else None
+    weights = {k.removeprefix("model."): v for k, v in (state or {}).items() if k.startswith("model.")}
+    if not weights:
+        raise ValueError(f"pilot.ckpt_path: {ckpt} has no 'state_dict' with 'model.*' weights "
+                         "(not a handkit Pose3DTask checkpoint)")
+    net.load_state_dict(weights)
     data = run["data"]
     return PoseEstimator(net.eval(), int(data["input_size"]), int(data["heatmap_stride"]), float(data["crop_enlarge"]),
                          data["scale_bone"], data.get("canonical_side"), trained=True, source=str(ckpt.resolve()))

@@ -15,7 +15,11 @@ list and emits one :class:`~handkit.teleop.types.ArmCommand` per arm:
 - shared control (paper B eq. 14): when an object orientation is given for an arm, the wrist
   angle follows it, ``A_R = μ A_O`` on the axis-angle, applied to the arm's initial orientation.
 
-Safety: a missing, NaN or low-score hand holds the arm's last command (``hold=True``); a
+Safety: a missing, NaN, low-score or degenerate hand holds the arm's last command (``hold=True``);
+a hand is degenerate (:func:`hand_is_degenerate`) when its palm triangle (wrist, index MCP, little
+MCP) has no defined orientation: all joints at one point, the three points (nearly) on a line, or
+the fingers' direction along the palm normal; its orientation and bend angles would be undefined
+(NaN), so it is counted as ``hand_degenerate`` and treated like a NaN hand. A
 per-frame position step longer than ``max_step_m`` and a rotation step larger than
 ``max_rot_step_rad`` are shortened to the limit; position targets are clipped to the arm's
 workspace box. Each event increments a counter in :attr:`TeleopMapper.counts`. Increments are
@@ -60,6 +64,7 @@ COUNTER_NAMES = (
     "hand_missing",
     "hand_nan",
     "hand_low_score",
+    "hand_degenerate",
     "duplicate_side",
     "position_step_clamped",
     "rotation_step_clamped",
@@ -67,6 +72,32 @@ COUNTER_NAMES = (
     "finger_clipped",
     "gesture_unknown",
 )
+
+#: A palm edge (wrist -> index MCP, wrist -> little MCP) or the in-plane distal axis shorter than
+#: this (mm) makes a hand degenerate; a real palm's are 50-100 mm.
+DEGENERATE_MIN_LENGTH_MM = 5.0
+#: The sine of the angle between the two palm edges below this (about 3 deg) makes a hand
+#: degenerate (collinear palm); a real hand's is about 0.6 (the synthetic hand's: 0.63).
+DEGENERATE_MIN_SINE = 0.05
+
+
+def hand_is_degenerate(joints: np.ndarray) -> bool:
+    """True when the (21, 3) mm joints give no palm frame (see the module docstring, "Safety"):
+    a palm edge or the in-plane distal axis shorter than :data:`DEGENERATE_MIN_LENGTH_MM`, or the
+    palm edges within ``asin(DEGENERATE_MIN_SINE)`` of collinear."""
+    j = np.asarray(joints, dtype=np.float64)
+    if not np.isfinite(j).all():
+        return True
+    index, little = j[5] - j[0], j[17] - j[0]
+    li, ll = float(np.linalg.norm(index)), float(np.linalg.norm(little))
+    if min(li, ll) < DEGENERATE_MIN_LENGTH_MM:
+        return True
+    normal = np.cross(index, little)
+    if float(np.linalg.norm(normal)) < DEGENERATE_MIN_SINE * li * ll:
+        return True
+    normal = normal / np.linalg.norm(normal)
+    distal = (j[5] + j[9] + j[13]) / 3.0 - j[0]
+    return float(np.linalg.norm(distal - (distal @ normal) * normal)) < DEGENERATE_MIN_LENGTH_MM
 
 
 @dataclasses.dataclass(frozen=True)
@@ -300,7 +331,12 @@ class TeleopMapper:
                 st.last = dataclasses.replace(st.last, hold=True)
             else:
                 obj = None if object_quats is None else object_quats.get(arm)
-                st.last = self._map(arm, st, rec, obj)
+                mapped = self._map(arm, st, rec, obj)
+                if mapped is None:  # the geometry came out undefined after all: as a degenerate hand
+                    self.counts["hand_degenerate"] += 1
+                    st.last = dataclasses.replace(st.last, hold=True)
+                else:
+                    st.last = mapped
             out[arm] = st.last
         return out
 
@@ -319,11 +355,22 @@ class TeleopMapper:
         if rec.score < self.config.min_score:
             self.counts["hand_low_score"] += 1
             return None
+        if hand_is_degenerate(rec.joints):
+            self.counts["hand_degenerate"] += 1
+            return None
         return rec
 
-    def _map(self, arm: str, st: _ArmState, rec: HandRecord, object_quat: np.ndarray | None) -> ArmCommand:
+    def _map(
+        self, arm: str, st: _ArmState, rec: HandRecord, object_quat: np.ndarray | None
+    ) -> ArmCommand | None:
+        """The arm's new command, or None (nothing changed) when the hand's palm orientation or
+        finger angles come out non-finite."""
         cfg = self.config
-        hand_quat = rotmat_to_quat(palm_frame(rec.joints, rec.side))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            hand_quat = rotmat_to_quat(palm_frame(rec.joints, rec.side))
+            angles = finger_bend_angles(rec.joints)
+        if not (np.isfinite(hand_quat).all() and np.isfinite(angles).all()):
+            return None
         pos, quat = st.last.pos, st.last.quat
         if st.hand_pos_mm is not None:
             step = position_increment(rec.wrist - st.hand_pos_mm, cfg)
@@ -348,7 +395,7 @@ class TeleopMapper:
         if new_quat @ quat < 0:
             new_quat = -new_quat
         st.hand_pos_mm, st.hand_quat = rec.wrist, hand_quat
-        return ArmCommand(pos, new_quat, self._hand(rec, st.last.hand), hold=False)
+        return ArmCommand(pos, new_quat, self._hand(rec, st.last.hand, angles), hold=False)
 
     def _in_workspace(self, arm: str, pos: np.ndarray) -> np.ndarray:
         clipped = np.clip(pos, self.config.workspace_min[arm], self.config.workspace_max[arm])
@@ -356,15 +403,16 @@ class TeleopMapper:
             self.counts["workspace_clamped"] += 1
         return clipped
 
-    def _hand(self, rec: HandRecord, last: np.ndarray) -> np.ndarray:
-        """f4 or the semantic posture; an unknown gesture keeps the last hand command."""
+    def _hand(self, rec: HandRecord, last: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """f4 (``angles``: the record's bend angles) or the semantic posture; an unknown gesture
+        keeps the last hand command."""
         if self.config.mode == "semantic":
             posture = self.config.postures.get(rec.gesture) if rec.gesture is not None else None
             if posture is None:
                 self.counts["gesture_unknown"] += 1
                 return last
             return np.asarray(posture.hand)
-        hand, over = finger_commands(finger_bend_angles(rec.joints), self.config)
+        hand, over = finger_commands(angles, self.config)
         if over:  # clipping an open hand at 0 is normal, not a safety event
             self.counts["finger_clipped"] += 1
         return hand

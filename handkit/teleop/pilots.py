@@ -13,6 +13,12 @@ the wanted robot path:
 
 Disturbances, all seeded: Gaussian joint noise (mm), timing jitter (each frame captured at a
 randomly shifted time), dropouts (hands missing or NaN over a time span) and wrong-side swaps.
+
+Frame and time (the record stream contract, :mod:`handkit.pipeline.records`): record ``frame`` i is
+control slot i, played by the teleop loop at ``i / fps``; ``t`` is its capture time, ``i / fps``
+shifted by the jitter, which is clipped to :data:`MAX_JITTER_FRACTION` of a period, inside the
+records' :data:`~handkit.pipeline.records.FRAME_TIME_TOLERANCE`, so every stream written here
+reads back. The disturbances' spans (``start_s``, ``end_s``) are on the capture time ``t``.
 """
 
 from __future__ import annotations

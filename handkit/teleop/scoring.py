@@ -3,9 +3,19 @@
 The log is the shared teleop contract: a mapping of numpy arrays sampled at every physics step
 (``t (N,)`` s; per arm ``a``: ``a/pos_target``, ``a/pos_ik``, ``a/pos_actual`` (N, 3) m,
 ``a/quat_target``, ``a/quat_actual`` (N, 4) wxyz, ``a/hand_target``, ``a/hand_actual`` (N, 12) rad),
-per control frame (``frame_t (F,)``, ``a/frame_pos_target (F, 3)``, ``a/frame_compute_s (F,)``)
-and ``counts/<name>`` clamp counters. Every score ignores the first ``warmup_s`` seconds.
-Distances are reported in mm, angles in degrees, times in ms unless the key says otherwise.
+per control frame (``frame_t (F,)``, ``a/frame_pos_target (F, 3)``, ``a/frame_compute_s (F,)``,
+``a/frame_hold (F,)``) and ``counts/<name>`` clamp counters. Every error and latency score ignores
+the first ``warmup_s`` seconds; the hand coverage counts every control frame (a hand lost during the
+warm-up is still a lost hand). Distances are reported in mm, angles in degrees, times in ms unless
+the key says otherwise.
+
+What each error measures: ``track`` is the robot (TCP) against its *commanded* target, i.e. the IK
+residual plus the servo / simulation error: it says nothing about the pilot's hand. With a known
+ideal path (a scripted or closed-loop pilot on a move scenario), ``mapping`` is the commanded target
+against the pilot's ideal human-scaled path and ``e2e`` the robot against that path: end to end
+from the pilot's hand (perception + mapping + IK + servo), the kind of error paper B reports. A
+held frame (no usable hand) keeps the last target, which the robot tracks well, so the errors are
+only meaningful beside the hand coverage.
 """
 
 from __future__ import annotations
@@ -75,6 +85,41 @@ def quat_angle_deg(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     return np.degrees(4.0 * half)
 
 
+def min_frames_to_score(frame_rate: float, warmup_s: float = WARMUP_S) -> int:
+    """Fewest control frames at ``frame_rate`` a run needs to be scored: the warm-up plus the
+    latency fit's longest shift (:data:`LATENCY_GRID_S`), plus two frames of margin."""
+    return int(np.ceil((warmup_s + LATENCY_GRID_S[-1]) * frame_rate - 1e-9)) + 2
+
+
+def check_scoreable(n_frames: int, frame_rate: float, warmup_s: float = WARMUP_S, what: str = "the stream") -> None:
+    """Raise ValueError (naming ``what``) when ``n_frames`` control frames are too few to score."""
+    need = min_frames_to_score(frame_rate, warmup_s)
+    if n_frames < need:
+        raise ValueError(
+            f"{what} holds {n_frames} frame(s) ({n_frames / frame_rate:.3g} s at {frame_rate:g} frames/s); scoring "
+            f"needs at least {need} ({warmup_s:g} s warm-up + {LATENCY_GRID_S[-1]:g} s latency window)"
+        )
+
+
+def hand_coverage(log: Mapping[str, np.ndarray], arm: str) -> dict[str, float | int]:
+    """Over every control frame of the run (warm-up included): ``frames``, ``hands_tracked`` (frames
+    whose command came from a usable pilot hand), ``hands_missed`` (frames the arm held: no hand,
+    a NaN / low-score / degenerate hand, or no command) and ``coverage`` = tracked / frames."""
+    frame_t = _array(log, "frame_t", (None,))
+    hold = _array(log, f"{arm}/frame_hold", (frame_t.size,)) > 0.5
+    frames, missed = int(frame_t.size), int(hold.sum())
+    return {"frames": frames, "hands_tracked": frames - missed, "hands_missed": missed,
+            "coverage": (frames - missed) / frames if frames else 0.0}
+
+
+def _actual_at_frames(log: Mapping[str, np.ndarray], arm: str) -> tuple[np.ndarray, np.ndarray]:
+    """(frame_t (F,), actual TCP (F, 3) m at the control frame times, linearly interpolated)."""
+    t = _array(log, "t", (None,))
+    frame_t = _array(log, "frame_t", (None,))
+    actual = _array(log, f"{arm}/pos_actual", (t.size, 3))
+    return frame_t, np.stack([np.interp(frame_t, t, actual[:, k]) for k in range(3)], -1)
+
+
 def tracking_error(
     log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S, ideal_pos: np.ndarray | None = None
 ) -> dict[str, float]:
@@ -82,7 +127,9 @@ def tracking_error(
 
     ``track``: target vs actual TCP; ``ik``: target vs FK of the IK solution (IK residual);
     ``servo``: IK FK vs actual. With ``ideal_pos`` (F, 3) m, the ideal human-scaled path at the
-    control frames, ``mapping``: ideal vs ``frame_pos_target``. Keys ``<part>_<mean|rms|max>_mm``.
+    control frames, ``mapping``: ideal vs ``frame_pos_target``, and ``e2e``: ideal vs the actual
+    TCP at the control frame times (end to end from the pilot's hand). Keys
+    ``<part>_<mean|rms|max>_mm``.
     """
     t = _array(log, "t", (None,))
     n = t.size
@@ -101,6 +148,7 @@ def tracking_error(
             )
         frame_keep = after_warmup(frame_t, warmup_s, start=t[0])
         parts["mapping"] = (ideal_pos[frame_keep], frame_target[frame_keep])
+        parts["e2e"] = (ideal_pos[frame_keep], _actual_at_frames(log, arm)[1][frame_keep])
     return {f"{part}_{k}_mm": v for part, (a, b) in parts.items() for k, v in distance_stats_mm(a, b).items()}
 
 
@@ -161,6 +209,16 @@ def latency(log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S)
         warmup_s,
     )
     return {"latency_ms": lag * 1000.0, "latency_residual_mm": residual * 1000.0}
+
+
+def e2e_latency(
+    log: Mapping[str, np.ndarray], arm: str, ideal_pos: np.ndarray, warmup_s: float = WARMUP_S
+) -> dict[str, float]:
+    """Best-fit shift (ms) from the pilot's ideal path ``ideal_pos`` (F, 3) m at the control frames
+    to the actual TCP there, and the residual after it (mm): the end-to-end delay."""
+    frame_t, actual = _actual_at_frames(log, arm)
+    lag, residual = best_fit_latency(frame_t, np.asarray(ideal_pos, dtype=np.float64), actual, warmup_s)
+    return {"e2e_latency_ms": lag * 1000.0, "e2e_latency_residual_mm": residual * 1000.0}
 
 
 def compute_time_stats_ms(seconds: np.ndarray) -> dict[str, float]:
@@ -254,9 +312,14 @@ def score_run(
     """All teleop scores of one run as one flat JSON-able dict.
 
     Per arm ``a``: ``a/<key>`` of :func:`tracking_error`, :func:`orientation_error`,
-    :func:`latency`, :func:`finger_error` and ``a/processing_<mean|p50|p95|max>_ms`` of
-    ``a/frame_compute_s`` over the frames after warm-up. Over the arms: ``track_<mean|rms|max>_mm``
-    pooled over all arms' samples, ``latency_ms`` (mean of the arms), ``processing_*_ms`` of the
+    :func:`latency`, :func:`finger_error`, :func:`hand_coverage` (when the log has
+    ``a/frame_hold``; with ``ideal_pos[a]`` also :func:`e2e_latency`) and
+    ``a/processing_<mean|p50|p95|max>_ms`` of ``a/frame_compute_s`` over the frames after warm-up.
+    Over the arms: ``track_<mean|rms|max>_mm`` pooled over all arms' samples (``e2e_*_mm`` likewise
+    over the arms with an ideal path, ``e2e_latency_ms`` their mean), ``latency_ms`` (mean of the
+    arms), ``hands_missed`` (sum over the arms) and ``coverage`` (tracked / frames pooled over the
+    arms; from ``counts/hold_command`` + ``counts/missing_command`` for a log without per-frame hold
+    flags), ``processing_*_ms`` of the
     per-frame max over the arms (the simulator times all arms of a frame together and logs that
     time under every arm, so the max is the frame's time). ``counts/*`` from :func:`clamp_counts`; ``task_result`` (e.g.
     ``{"success": True, "time_to_success_s": 41.2}``, None for a failed task's time) merged as
@@ -275,12 +338,21 @@ def score_run(
         "warmup_s": float(warmup_s),
         "duration_s": float(t[-1] - t[0]),
     }
-    targets, actuals, compute = [], [], []
+    targets, actuals, compute, coverage, e2e = [], [], [], [], ([], [])
     for a in arms:
         scores = tracking_error(log, a, warmup_s, ideal_pos.get(a))
         scores |= (
             orientation_error(log, a, warmup_s) | latency(log, a, warmup_s) | finger_error(log, a, warmup_s)
         )
+        if f"{a}/frame_hold" in log:
+            coverage.append(hand_coverage(log, a))
+            scores |= coverage[-1]
+        if a in ideal_pos:
+            scores |= e2e_latency(log, a, ideal_pos[a], warmup_s)
+            frame_t_a, actual_a = _actual_at_frames(log, a)
+            frame_keep_a = after_warmup(frame_t_a, warmup_s, start=t[0])
+            e2e[0].append(np.asarray(ideal_pos[a], dtype=np.float64)[frame_keep_a])
+            e2e[1].append(actual_a[frame_keep_a])
         seconds = _array(log, f"{a}/frame_compute_s", (frame_t.size,))[frame_keep]
         scores |= {f"processing_{k}_ms": v for k, v in compute_time_stats_ms(seconds).items()}
         out |= {f"{a}/{k}": v for k, v in scores.items()}
@@ -290,6 +362,17 @@ def score_run(
     pooled = distance_stats_mm(np.concatenate(targets), np.concatenate(actuals))
     out |= {f"track_{k}_mm": v for k, v in pooled.items()}
     out["latency_ms"] = float(np.mean([out[f"{a}/latency_ms"] for a in arms]))
+    if e2e[0]:
+        out |= {f"e2e_{k}_mm": v for k, v in distance_stats_mm(np.concatenate(e2e[0]), np.concatenate(e2e[1])).items()}
+        out["e2e_latency_ms"] = float(np.mean([out[f"{a}/e2e_latency_ms"] for a in arms if a in ideal_pos]))
+    if len(coverage) == len(arms):
+        frames = sum(c["frames"] for c in coverage)
+        out["hands_missed"] = sum(c["hands_missed"] for c in coverage)
+        out["coverage"] = (frames - out["hands_missed"]) / frames if frames else 0.0
+    elif "counts/hold_command" in log and "counts/missing_command" in log:  # a log without frame_hold
+        frames = frame_t.size * len(arms)
+        out["hands_missed"] = int(log["counts/hold_command"]) + int(log["counts/missing_command"])
+        out["coverage"] = (frames - out["hands_missed"]) / frames if frames else 0.0
     out |= {f"processing_{k}_ms": v for k, v in compute_time_stats_ms(np.max(compute, axis=0)).items()}
     out |= clamp_counts(log)
     for k, v in (task_result or {}).items():

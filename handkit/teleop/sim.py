@@ -1,7 +1,10 @@
 """Servo / simulation loop: per-frame ArmCommands at 30 Hz -> IK -> arm + finger ctrl -> physics at dt 2 ms.
 
 The log follows the shared teleop contract (one row per physics step, per-frame arrays, clamp counts);
-positions in metres in the robot base frame, quaternions wxyz, joint angles in radians.
+positions in metres in the robot base frame, quaternions wxyz, joint angles in radians. Per control
+frame ``<arm>/frame_hold`` is 1 where the arm had no fresh command (the frame's command was a hold,
+i.e. the pilot's hand was missing or invalid, or the frame named no command for the arm), else 0:
+the scores' hand coverage (:func:`handkit.teleop.scoring.hand_coverage`).
 """
 
 from __future__ import annotations
@@ -63,6 +66,7 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
             rows[f"{a}/{key}"] = []
         per_frame[f"{a}/frame_pos_target"] = []
         per_frame[f"{a}/frame_compute_s"] = []
+        per_frame[f"{a}/frame_hold"] = []
     for o in robot.objects:
         rows[f"objects/{o}/pos"] = []
         rows[f"objects/{o}/quat"] = []
@@ -77,6 +81,7 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
         unknown = set(frame) - set(robot.arms)
         if unknown:
             raise ValueError(f"simulate: frame {k} names unknown arms {sorted(unknown)}; robot arms are {robot.arms}")
+        held = {}
         for a in robot.arms:
             new = frame.get(a)
             if new is None:
@@ -84,6 +89,7 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
             else:
                 command[a] = new
                 counts["hold_command"] += int(new.hold)
+            held[a] = new is None or new.hold
             sol = ik.solve(a, q_ik[a], command[a].pos, command[a].quat,
                            max_delta=robot.max_joint_velocity[a] * frame_dt)
             counts["joint_velocity_clamped"] += int(sol.velocity_clamped)
@@ -96,6 +102,7 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
             hand_target[a] = robot.set_hand(data, a, command[a].hand)
             per_frame[f"{a}/frame_pos_target"].append(command[a].pos)
             per_frame[f"{a}/frame_compute_s"].append(compute)
+            per_frame[f"{a}/frame_hold"].append(float(held[a]))
         per_frame["frame_t"].append(data.time)
         n_steps = round((k + 1) * frame_dt / dt) - round(k * frame_dt / dt)
         for _ in range(n_steps):

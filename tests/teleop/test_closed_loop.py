@@ -3,6 +3,8 @@ path (with an oracle network), and a scored closed-loop run through handkit-tele
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -111,3 +113,76 @@ def test_closed_loop_run_is_scored_and_flagged_untrained(tmp_path):
     assert "right/mapping_mean_mm" in m  # the ideal path: perception error shows as mapping error
     with pytest.raises(ValueError, match="closed_loop renders the move paths only"):
         teleop(compose_config("teleop", ["pilot=closed_loop", "scenario=box_carry"], tmp_path / "box"))
+
+
+def test_no_perceived_hand_is_a_scored_failure_and_a_short_run_a_clear_error(tmp_path, monkeypatch, caplog):
+    def invisible(frames, gesture, image_size=128, seed=0):  # the hands never show: no box, no depth
+        n = len(frames)
+        return CL.RenderedSequence(np.zeros((n, 8, 8, 3), np.uint8), np.zeros((n, 8, 8), np.uint16), np.eye(3),
+                                   {"right": np.full((n, 4), np.nan)}, [list(f) for f in frames])
+
+    monkeypatch.setattr(CL, "render_sequence", invisible)
+    cfg = compose_config("teleop", ["pilot=closed_loop", "robot=ur5_inspire", "scenario.duration_s=1.7"], tmp_path)
+    m = teleop(cfg)["metrics"]
+    assert m["perception/hands_estimated"] == 0 and m["perception/hands_missed"] == 52
+    assert m["coverage"] == 0.0 and m["hands_missed"] == 52 and m["counts/mapping_hand_missing"] == 52
+    assert (tmp_path / "log.npz").is_file() and "no control frame had a usable hand" in caplog.text
+    with pytest.raises(ValueError, match=r"pilot=closed_loop: .* holds 16 frame\(s\) .* scoring needs at least 47"):
+        teleop(compose_config("teleop", ["pilot=closed_loop", "scenario.duration_s=0.5"], tmp_path / "short"))
+
+
+# --------------------------------------------------------------------------- checkpoints
+TINY_TRAIN = [
+    "preset=cpu", "data.input_size=32", "data.batch_size=4", "model.channels=8", "model.part_channels=8",
+    "model.fc_hidden=16", "model.hourglass_depth=2", "logger=csv", "trainer.val_check_interval=1",
+    "~callbacks.progress", "trainer.max_steps=1",
+]
+
+
+class CodeOnLoad:
+    """Unpickling this runs code: ``open(marker, "w")`` creates a file, ``os.system`` another."""
+
+    def __init__(self, call):
+        self.call = call
+
+    def __reduce__(self):
+        return self.call
+
+
+def test_crafted_checkpoint_is_refused_and_runs_nothing(tmp_path):
+    from omegaconf import OmegaConf
+
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    data = {"input_size": 64, "heatmap_stride": 4, "crop_enlarge": 1.2, "scale_bone": "middle_mcp_pip"}
+    OmegaConf.save({"model": {"name": "pose3dnet", **CL.UNTRAINED_SIZES}, "data": data}, run_dir / "config.yaml")
+    opened, shell = tmp_path / "opened", tmp_path / "shell"
+    ckpt = run_dir / "checkpoints" / "evil.ckpt"
+    torch.save({"state_dict": {"model.x": torch.zeros(1)},
+                "hyper_parameters": [CodeOnLoad((open, (str(opened), "w"))),
+                                     CodeOnLoad((os.system, (f"touch {shell}",)))]}, ckpt)
+    with pytest.raises(ValueError, match=r"evil\.ckpt holds objects other than tensors .*weights_only=True"):
+        CL.load_estimator(ckpt)
+    assert not opened.exists() and not shell.exists()  # nothing ran
+
+
+def test_a_real_lightning_checkpoint_loads_with_weights_only(tmp_path):
+    from omegaconf import OmegaConf
+
+    from handkit.cli.common import build, build_trainer
+    from handkit.data.synth import generate_dataset
+
+    data = generate_dataset(tmp_path / "crops", n=12, seed=3, kind="crops", image_size=64, progress=False)
+    out = tmp_path / "run"
+    cfg = compose_config("train", ["experiment=pose3d_full", f"data.root={data}", *TINY_TRAIN], out)
+    out.mkdir()
+    (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))  # as handkit-train writes it
+    datamodule, task = build(cfg)
+    build_trainer(cfg).fit(task, datamodule=datamodule)  # one step; the run's checkpoint callback saves
+    ckpt = out / "checkpoints" / "last.ckpt"
+    saved = torch.load(ckpt, map_location="cpu", weights_only=True)  # the whole Lightning file, hparams included
+    assert saved["hyper_parameters"]["monitor"] == "val/auc_20_50" and saved["optimizer_states"]
+    est = CL.load_estimator(ckpt)
+    assert est.trained and est.input_size == 32 and est.source == str(ckpt.resolve())
+    for k, v in est.network.state_dict().items():
+        torch.testing.assert_close(v, saved["state_dict"][f"model.{k}"])

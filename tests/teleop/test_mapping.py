@@ -29,6 +29,7 @@ from handkit.teleop.mapping import (
     MappingConfig,
     TeleopMapper,
     _interpolate_keyframes,
+    hand_is_degenerate,
     human_stream_from_robot_keyframes,
 )
 from handkit.teleop.types import INSPIRE_COMMANDS, INSPIRE_UPPER, ArmCommand
@@ -119,6 +120,36 @@ def test_missing_nan_and_low_score_hands_hold_the_last_command():
         assert m.counts[counter] == 1
     # back: the increment is taken from the last valid pose (5 mm -> 9 mm along camera x)
     back = m.step([hand(offset_mm=(9.0, 5.0, 5.0))])["right"]
+    assert not back.hold
+    np.testing.assert_allclose(back.pos - last.pos, [0.0, 0.004, 0.0], atol=1e-12)
+
+
+def degenerate_hands():
+    """A hand with all joints at one point, and one whose wrist, index MCP and little MCP lie on a
+    line (the little MCP moved onto the wrist -> index MCP ray), each with a finite record quat."""
+    good = hand()
+    point = dataclasses.replace(good, joints=np.zeros((21, 3)))
+    j = good.joints.copy()
+    j[17] = 0.8 * j[5]
+    return {"one point": point, "collinear palm": dataclasses.replace(good, joints=j)}
+
+
+@pytest.mark.parametrize("kind", ["one point", "collinear palm"])
+@pytest.mark.parametrize("mode", ["angles", "semantic"])
+def test_degenerate_hand_holds_the_arm_and_is_counted(kind, mode):
+    bad = degenerate_hands()[kind]
+    assert bad.is_finite and hand_is_degenerate(bad.joints) and not hand_is_degenerate(hand().joints)
+    m = TeleopMapper(MappingConfig(arms=("right",), mode=mode))
+    m.step([hand(label="5")])
+    last = m.step([hand(offset_mm=(5.0, 5.0, 5.0), label="5")])["right"]
+    for n in (1, 2):
+        held = m.step([dataclasses.replace(bad, gesture="C")])["right"]
+        assert held.hold and m.counts["hand_degenerate"] == n
+        np.testing.assert_array_equal(held.pos, last.pos)
+        np.testing.assert_array_equal(held.quat, last.quat)
+        np.testing.assert_array_equal(held.hand, last.hand)
+    assert m.counts["hand_nan"] == 0
+    back = m.step([hand(offset_mm=(9.0, 5.0, 5.0), label="5")])["right"]  # increments from the last valid hand
     assert not back.hold
     np.testing.assert_allclose(back.pos - last.pos, [0.0, 0.004, 0.0], atol=1e-12)
 

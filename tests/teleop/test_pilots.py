@@ -7,10 +7,10 @@ import pytest
 
 from handkit.data.synth.gestures import GESTURES
 from handkit.data.synth.hand_model import forward_kinematics
-from handkit.pipeline.records import read_records, write_records
+from handkit.pipeline.records import FRAME_TIME_TOLERANCE, read_records, write_records
 from handkit.skeleton import bone_vectors
 from handkit.teleop.mapping import MappingConfig, TeleopMapper, initial_commands
-from handkit.teleop.pilots import Dropout, frame_times, keyframe_pilot, move_pilot
+from handkit.teleop.pilots import MAX_JITTER_FRACTION, Dropout, frame_times, keyframe_pilot, move_pilot
 from handkit.teleop.scenarios import (
     SHAPES,
     box_carry_keyframes,
@@ -141,3 +141,13 @@ def test_task_keyframes_round_trip_through_the_pilot(script):
             assert np.abs(outs[i][arm].pos - want[arm].pos).max() < 1e-6
             assert np.abs(outs[i][arm].hand - want[arm].hand).max() < 1e-9
     assert all(v == 0 for v in counts.values())
+
+
+def test_maximally_jittered_stream_reads_back_by_frame(tmp_path):
+    assert MAX_JITTER_FRACTION < FRAME_TIME_TOLERANCE
+    live = move_pilot("circle", MappingConfig(), duration_s=1.0, jitter_s=1.0, seed=3)  # clipped to 0.45 period
+    shift = np.array([f[0].t - f[0].frame / 30 for f in live])
+    assert np.abs(shift).max() == pytest.approx(0.45 / 30)
+    _, frames = read_records(write_records(tmp_path / "jitter.jsonl", live, fps=30.0), fps=30.0)
+    assert [[r.frame for r in f] for f in frames] == [[r.frame for r in f] for f in live]
+    assert [[r.t for r in f] for f in frames] == [[r.t for r in f] for f in live]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -18,6 +19,8 @@ from handkit.data.synth.gestures import GESTURES
 from handkit.data.synth.hand_model import forward_kinematics
 from handkit.geometry import palm_frame, quat_to_rotmat
 from handkit.pipeline.records import (
+    MAX_RECORD_GAP_S,
+    MAX_STREAM_DURATION_S,
     RECORD_SCHEMA_VERSION,
     HandRecord,
     read_records,
@@ -157,8 +160,84 @@ def test_records_from_dataset(tmp_path):
     with atomic_dataset_dir(tmp_path / "toy") as d:
         write_tables(d, make_manifest("toy", st), st, it)
     frames = records_from_dataset(read_dataset(tmp_path / "toy"), fps=10.0)
+    with pytest.raises(ValueError, match=r"holds 3 samples, 0.2 s at 10 frames/s: longer than .*select one sequence"):
+        records_from_dataset(read_dataset(tmp_path / "toy"), fps=10.0, max_duration_s=0.1)
     assert [len(f) for f in frames] == [1, 1, 1]
     assert [f[0].t for f in frames] == [0.0, 0.1, 0.2]
     np.testing.assert_allclose([f[0].wrist[0] for f in frames], [0.0, 10.0, 20.0])
     assert frames[1][0].gesture == "C" and frames[1][0].side == "right"
     np.testing.assert_allclose(frames[0][0].joints, joints_at([0, 0, 0]), atol=1e-4)  # stored as float32
+
+
+# --------------------------------------------------------------------------- stream timing
+def timed_stream(n=5, fps=30.0, t0=0.0):
+    """n frames, one right hand each, at the nominal times t0 + i / fps."""
+    return [[record_from_joints(i, t0 + i / fps, "right", joints_at([i, 0, 500]))] for i in range(n)]
+
+
+def edit_line(path, lineno, **fields):
+    lines = path.read_text().splitlines()
+    obj = json.loads(lines[lineno - 1])
+    obj.update(fields)
+    lines[lineno - 1] = json.dumps(obj)
+    path.write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize(
+    ("fields", "match"),
+    [
+        # one record at frame 5 000 000: refused at once, not read as five million frames
+        ({"frame": 5_000_000, "t": 5_000_000 / 30}, r"s\.jsonl:4: frame 5000000 lies 166667 s into the stream"),
+        ({"frame": 10**40, "t": 1.0}, r":4: frame 10{40} lies inf s into the stream"),
+        ({"frame": 1900, "t": 1900 / 30}, r":4: frame 1900 comes 63.3.* s after the previous record \(frame 1\)"),
+        ({"t": 7.0}, r":4: t = 7.0 s does not match frame 2, whose time is .* = 0.0666667 s"),
+        ({"t": -0.5, "frame": 0}, r":4: field 't' must be a finite non-negative time"),
+        ({"frame": 0, "t": 0.0}, r":4: frame 0 comes after frame 1; frames must not decrease"),
+        ({"t": 0.03}, r":4: t = 0.03 s comes after t = 0.0333.* s; times must not decrease"),
+    ],
+)
+def test_absurd_or_inconsistent_timing_is_refused_naming_file_and_line(tmp_path, fields, match):
+    path = write_records(tmp_path / "s.jsonl", timed_stream())
+    edit_line(path, 4, **fields)  # line 4 = frame 2
+    with pytest.raises(ValueError, match=match):
+        read_records(path)
+
+
+def test_records_of_one_frame_share_its_time(tmp_path):
+    a = record_from_joints(0, 0.0, "right", joints_at([0, 0, 500]))
+    b = record_from_joints(0, 0.01, "left", joints_at([0, 0, 500], "left"))
+    path = write_records(tmp_path / "s.jsonl", [[a, a]])
+    edit_line(path, 3, side="left", t=0.01)
+    with pytest.raises(ValueError, match=r":3: t = 0.01 s, but an earlier record of frame 0 has t = 0.0 s"):
+        read_records(path)
+    with pytest.raises(ValueError, match=r"frames\[0\]\[1\]: t = 0.01 s, but an earlier record"):
+        write_records(tmp_path / "w.jsonl", [[a, b]])  # the writer refuses what the reader would
+    assert not (tmp_path / "w.jsonl").exists()
+
+
+def test_jitter_within_half_a_frame_is_accepted_and_the_header_sets_the_rate(tmp_path):
+    frames = timed_stream(n=4, fps=10.0, t0=2.0)
+    jittered = [[dataclasses.replace(r, t=r.t + 0.049)] for (r,) in frames]  # < half of 0.1 s
+    path = write_records(tmp_path / "s.jsonl", jittered, fps=10.0, t0=2.0)
+    header, got = read_records(path)
+    assert header["fps"] == 10.0 and [f[0].t for f in got] == pytest.approx([2.049, 2.149, 2.249, 2.349])
+    assert read_records(path, fps=10.0)[1][3][0].frame == 3
+    with pytest.raises(ValueError, match=r"s\.jsonl:1: the stream was captured at fps 10 but is to be played at 30"):
+        read_records(path, fps=30.0)
+    # without the header's rate and start, the same times are refused at the default 30 Hz
+    with pytest.raises(ValueError, match=r"t = 2\.049 s does not match frame 0"):
+        write_records(tmp_path / "bad.jsonl", jittered)
+    edit_line(path, 1, fps=0)
+    with pytest.raises(ValueError, match=r":1: field 'fps' must be a finite positive number"):
+        read_records(path)
+
+
+def test_the_bounds_are_named_constants_and_overridable(tmp_path):
+    long = [[]] * 10 + [[record_from_joints(10, 10 / 30, "right", joints_at([0, 0, 500]))]]
+    path = write_records(tmp_path / "s.jsonl", long)
+    assert len(read_records(path)[1]) == 11
+    with pytest.raises(ValueError, match=r"MAX_RECORD_GAP_S / max_gap_s"):
+        read_records(path, max_gap_s=0.2)
+    with pytest.raises(ValueError, match=r"MAX_STREAM_DURATION_S / max_duration_s"):
+        read_records(path, max_duration_s=0.2)
+    assert MAX_STREAM_DURATION_S == 600.0 and MAX_RECORD_GAP_S == 60.0

@@ -166,3 +166,24 @@ def test_bad_logs_raise_naming_the_key():
     log["counts/joint_velocity_clamped"] = np.array(2.5)
     with pytest.raises(ValueError, match="counts/joint_velocity_clamped"):
         scoring.clamp_counts(log)
+
+
+def test_hand_coverage_end_to_end_error_and_minimum_length():
+    log = make_log(delay=0.1)
+    frames = log["frame_t"].size
+    log["left/frame_hold"] = np.zeros(frames)
+    log["right/frame_hold"] = (np.arange(frames) < 30).astype(float)  # the first second without a right hand
+    ideal = {a: log[f"{a}/frame_pos_target"] for a in ("left", "right")}
+    m = scoring.score_run(log, ideal_pos=ideal)
+    assert m["left/coverage"] == 1.0 and m["right/hands_missed"] == 30 and m["right/frames"] == frames
+    assert m["hands_missed"] == 30 and m["coverage"] == pytest.approx(1 - 30 / (2 * frames))
+    # the pilot's path vs the robot, at the same instants: the chord of the 100 ms lag, and its shift
+    assert m["e2e_mean_mm"] == pytest.approx(2000 * RADIUS * np.sin(np.pi * 0.1 / PERIOD), rel=1e-3)
+    assert m["e2e_latency_ms"] == pytest.approx(100.0, abs=2.0)
+    assert m["track_mean_mm"] == pytest.approx(m["e2e_mean_mm"], rel=1e-2)  # the command is the ideal path here
+    del log["left/frame_hold"], log["right/frame_hold"]
+    assert "coverage" not in scoring.score_run(log)  # no hold flags, no hold counters: not guessed
+    assert scoring.min_frames_to_score(30.0, 1.0) == 47
+    with pytest.raises(ValueError, match=r"pilot=x holds 46 frame\(s\) .* needs at least 47"):
+        scoring.check_scoreable(46, 30.0, 1.0, "pilot=x")
+    scoring.check_scoreable(47, 30.0, 1.0)

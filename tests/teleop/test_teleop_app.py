@@ -3,6 +3,7 @@ sweep through handkit-report teleop, and the fixed benchmark settings."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -14,7 +15,7 @@ import pytest
 from handkit.cli import report
 from handkit.cli.teleop import teleop
 from handkit.metrics.record import read_metrics
-from handkit.pipeline.records import write_records
+from handkit.pipeline.records import record_to_dict, write_records
 from handkit.teleop.mapping import MappingConfig
 from handkit.teleop.pilots import move_pilot
 from handkit.teleop.robot.baxter import ARM_KP
@@ -31,7 +32,8 @@ def run(tmp_path, name, *overrides):
 @pytest.mark.parametrize("robot", ["baxter_inspire", "ur5_inspire"])
 def test_circle_tracks_on_both_arms(tmp_path, robot):
     record, out = run(tmp_path, robot, f"robot={robot}", "scenario.duration_s=3")
-    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "log.npz", "metrics.json", "trajectory.png"]
+    assert sorted(p.name for p in out.iterdir()) == [  # the run folder's marker; the plot's ledger (output guard)
+        ".handkit-output.json", ".handkit-outputs.json", "config.yaml", "log.npz", "metrics.json", "trajectory.png"]
     assert read_metrics(out)["metrics"] == json.loads(json.dumps(record["metrics"]))
     m = record["metrics"]
     arms = ("left", "right") if robot == "baxter_inspire" else ("right",)
@@ -42,6 +44,8 @@ def test_circle_tracks_on_both_arms(tmp_path, robot):
     for a in arms:  # the scripted pilot maps exactly onto the ideal path: the error is IK + servo
         assert m[f"{a}/mapping_max_mm"] < 1e-6
     assert m["counts/total"] == 0
+    assert m["coverage"] == 1.0 and m["hands_missed"] == 0 and all(m[f"{a}/coverage"] == 1.0 for a in arms)
+    assert m["e2e_mean_mm"] >= 0.0 and 0.0 <= m["e2e_latency_ms"] < 200.0
     bench = record["benchmark"]
     assert bench["robot"] == robot and bench["timestep"] == 0.002 and bench["gravcomp"] == 1.0
     assert bench["frame_rate"] == pytest.approx(30.0) and bench["cone"] == "elliptic"
@@ -59,6 +63,8 @@ def test_box_carry_succeeds_and_fails_scored_on_dropout_and_swap(tmp_path):
     m = lost["metrics"]
     assert m["task/success"] is False and m["task/time_to_success_s"] is None
     assert m["counts/mapping_hand_missing"] == 2 * (round(11.3 * 30) + 1 - 90)  # both hands, t >= 3 s
+    assert m["hands_missed"] == m["counts/mapping_hand_missing"]  # every lost hand is counted ...
+    assert m["coverage"] == pytest.approx(90 / (round(11.3 * 30) + 1))  # ... and shows in the coverage
     swapped, out = run(tmp_path, "swap", "scenario=box_carry", "pilot.swaps=[[4.5, 6.0]]")
     assert swapped["metrics"]["task/success"] is False
     assert swapped["metrics"]["counts/mapping_rotation_step_clamped"] > 0  # the mirrored palms flip
@@ -127,3 +133,56 @@ def test_render_writes_frames_or_skips_cleanly(tmp_path, caplog):
         assert names == ["frame_00.png", "frame_01.png"] and all((out / n).stat().st_size > 0 for n in names)
     else:
         assert "render skipped" in caplog.text
+
+
+def right_stream(duration_s=2.0):
+    return move_pilot("circle", MappingConfig(arms=("right",)), duration_s=duration_s)
+
+
+def test_degenerate_hands_hold_the_arm_and_the_run_writes_its_log(tmp_path):
+    frames = right_stream()
+    degenerate = [10, 11, 30, 45]
+    for k, i in enumerate(degenerate):
+        r = frames[i][0]
+        j = np.zeros((21, 3)) if k % 2 else r.joints.copy()
+        if k % 2 == 0:
+            j[17] = 0.5 * j[5]  # wrist, index MCP and little MCP on a line
+        frames[i] = [dataclasses.replace(r, joints=j, quat=np.array([1.0, 0.0, 0.0, 0.0]))]
+    path = write_records(tmp_path / "degenerate.jsonl", frames)
+    record, out = run(tmp_path, "run", "pilot=recorded", f"pilot.path={path}", "robot=ur5_inspire")
+    m = read_metrics(out)["metrics"]
+    assert (out / "log.npz").is_file() and record["summary"]["frames"] == 61
+    assert m["counts/mapping_hand_degenerate"] == len(degenerate) and m["counts/mapping_hand_nan"] == 0
+    assert m["hands_missed"] == len(degenerate) and m["coverage"] == pytest.approx(1 - len(degenerate) / 61)
+    np.testing.assert_array_equal(np.flatnonzero(load_log(out / "log.npz")["right/frame_hold"]), degenerate)
+
+
+def test_absurd_recorded_stream_is_refused_before_simulating(tmp_path):
+    frames = right_stream()
+    r = frames[-1][0]
+    frames[-1] = [dataclasses.replace(r, frame=5_000_000, t=5_000_000 / 30)]
+    path = write_records(tmp_path / "absurd.jsonl", frames[:-1])
+    with path.open("a") as f:
+        f.write(json.dumps(record_to_dict(frames[-1][0])) + "\n")
+    with pytest.raises(ValueError, match=rf"{path.name}:62: frame 5000000 lies .* past the longest stream"):
+        run(tmp_path, "absurd", "pilot=recorded", f"pilot.path={path}", "robot=ur5_inspire")
+    assert not (tmp_path / "absurd" / "log.npz").exists()
+    at_60 = move_pilot("circle", MappingConfig(arms=("right",)), duration_s=2.0, fps=60.0)
+    rated = write_records(tmp_path / "rated.jsonl", at_60, fps=60.0)  # the loop runs at 30 Hz
+    with pytest.raises(ValueError, match="captured at fps 60 but is to be played at 30"):
+        run(tmp_path, "rated", "pilot=recorded", f"pilot.path={rated}", "robot=ur5_inspire")
+
+
+def test_empty_short_and_all_missing_streams_give_a_clear_error_or_a_scored_failure(tmp_path, caplog):
+    header_only = write_records(tmp_path / "empty.jsonl", [])
+    with pytest.raises(ValueError, match="pilot=recorded: the stream holds no frame"):
+        run(tmp_path, "empty", "pilot=recorded", f"pilot.path={header_only}", "robot=ur5_inspire")
+    short = write_records(tmp_path / "short.jsonl", right_stream()[:10])
+    with pytest.raises(ValueError, match=r"the stream holds 10 frame\(s\) .* scoring needs at least 47"):
+        run(tmp_path, "short", "pilot=recorded", f"pilot.path={short}", "robot=ur5_inspire")
+    nan = [[dataclasses.replace(r, wrist=np.full(3, np.nan)) for r in f] for f in right_stream()]
+    _, out = run(tmp_path, "nan", "pilot=recorded", f"pilot.path={write_records(tmp_path / 'nan.jsonl', nan)}",
+                      "robot=ur5_inspire")
+    m = read_metrics(out)["metrics"]
+    assert m["coverage"] == 0.0 and m["hands_missed"] == 61 and m["counts/mapping_hand_nan"] == 61
+    assert "no control frame had a usable hand" in caplog.text
