@@ -29,8 +29,8 @@ import numpy as np
 from data_tools.convert import register_converter
 from data_tools.convert.base import ConversionError, Record, image_size
 from data_tools.convert.fingertips import (
-    FingertipSequences,
     BOX_RULE,
+    FingertipSequences,
     depth_header,
     median_reprojection_px,
     parse_tips,

@@ -268,7 +268,7 @@ class HandDataset:
         relative to the dataset folder and inside it."""
         declared = self.manifest.get("image_root", ".")
         if not isinstance(declared, str):
-            raise ValueError(f"{self.root / 'manifest.json'}: field 'image_root' must be a string, got {declared!r}")
+            raise ValueError(f"{self.root / 'manifest.json'}: field 'image_root' must be a string, got {declared!r}")  # noqa: TRY004 - bad file content, reported as ValueError
         if Path(declared).is_absolute():
             return Path(os.path.normpath(declared))
         return path_under(self.root.resolve(), declared, f"{self.root / 'manifest.json'}: field 'image_root'")
@@ -325,7 +325,7 @@ def read_dataset(root: str | os.PathLike) -> HandDataset:
     except json.JSONDecodeError as e:
         raise ValueError(f"{man_path}: invalid JSON ({e})") from e
     if not isinstance(manifest, dict):
-        raise ValueError(f"{man_path}: the manifest must be a JSON object, got {type(manifest).__name__}")
+        raise ValueError(f"{man_path}: the manifest must be a JSON object, got {type(manifest).__name__}")  # noqa: TRY004
     tables: dict[str, pa.Table | None] = {}
     for name in TABLES:
         path = root / f"{name}.parquet"

@@ -16,8 +16,8 @@ from torch import nn
 
 from handkit.cli.export import main as export_main
 from handkit.export import DetectorWithDecoding, export_onnx
-from handkit.outputs import LEDGER, OutputError
 from handkit.models import create_model, list_models
+from handkit.outputs import LEDGER, OutputError
 
 DETECTORS = {"centernet": 1, "handdetnet": 1, "duhandlocnet": 2}  # name -> num_classes tested
 TINY = {"width": 0.25, "head_channels": 16, "input_size": 64}
