@@ -49,7 +49,8 @@ def fake_log(offset_m: float, delay_s: float, arms=("right",), held=()) -> dict[
     return log
 
 
-def make_run(folder, scenario, log, benchmark=BENCH, task_result=None, ideal=False, pilot="scripted", extra=None):
+def make_run(folder, scenario, log, benchmark=BENCH, task_result=None, ideal=False, pilot="scripted", extra=None,
+             disturbance=None):
     folder.mkdir(parents=True)
     np.savez_compressed(folder / LOG_FILE, **log)
     arms = [k.split("/")[0] for k in log if k.endswith("/pos_target")]
@@ -62,6 +63,7 @@ def make_run(folder, scenario, log, benchmark=BENCH, task_result=None, ideal=Fal
         "benchmark": benchmark,
         "metrics": score_run(log, ideal_pos=ideal_pos, task_result=task_result) | (extra or {}),
         "summary": {"frames": int(log["frame_t"].size), "seed": 0},
+        "disturbance": disturbance or {},
     }
     write_metrics(folder, record)
     return folder
@@ -157,15 +159,17 @@ def test_paper_comparison_is_computed_from_the_rows(tmp_path, offset_m, relation
                                                                                    "time_to_success_s": 8.0})
     cup = make_run(tmp_path / "cup", "cup_insertion", fake_log(0.0, 0.0), task_result={"success": True,
                                                                                        "time_to_success_s": 95.0})
-    teleop_table([circle, box, cup], tmp_path / "out")
+    dropout = make_run(tmp_path / "box_dropout", "box_carry", fake_log(0.0, 0.0), task_result={"success": False},
+                       disturbance={"dropouts": [{"start_s": 3.0, "end_s": 12.0}]})
+    teleop_table([circle, box, cup, dropout], tmp_path / "out")
     df = pd.read_csv(tmp_path / "out" / "teleop_b8.csv").set_index("run")
     assert df.loc["circle", "TCP vs pilot path mean mm (end-to-end)"] == pytest.approx(1000 * offset_m)
     md = (tmp_path / "out" / "teleop_b8.md").read_text()
     assert f"end-to-end circle error, mm: ours (scripted pilot) {1000 * offset_m:.3g} (mean of 1 run(s)) {relation} paper 9.3" in md
-    assert "box_carry: 1/1 of our runs succeeded within the paper's 100 s" in md and "reproduced: yes" in md
-    assert "cup_insertion: 0/1 of our runs succeeded within the paper's 90 s" in md  # 95 s > 90 s
-    # the paper's bounds order cup insertion (90) < box carry (100); ours is 8 s < 95 s: not reproduced
-    assert "task order by time to success s" in md and "paper's order reproduced: no" in md
+    assert ("box_carry: 1/1 of our undisturbed runs succeeded within the paper's 100 s (paper: all trials) -> "
+            "paper's result reproduced: yes (1 run(s) with injected disturbances not counted)") in md
+    assert "cup_insertion: 0/1 of our undisturbed runs succeeded within the paper's 90 s" in md  # 95 s > 90 s
+    assert "task order" not in md  # the paper gives upper bounds only: no ordering to compare
     assert "end to end from the pilot's hand" in md and "blind to the pilot's hand" in md
 
 

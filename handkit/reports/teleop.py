@@ -31,7 +31,7 @@ import pandas as pd
 
 from handkit.reports.paper_numbers import TELEOP_MEASURES, TELEOP_TABLE_B8, TELEOP_TASK_LIMITS_S
 from handkit.reports.plots import save_figure
-from handkit.reports.tables import collect_runs, ordering_note, write_table
+from handkit.reports.tables import collect_runs, write_table
 from handkit.teleop.scoring import log_arms
 
 #: The simulation log a teleop run folder holds beside its metrics file.
@@ -176,34 +176,27 @@ def _circle_vs_paper(ours: list[dict[str, Any]]) -> list[str]:
 
 
 def paper_comparison_notes(rows: list[dict[str, Any]]) -> list[str]:
-    """Note lines comparing our rows with the paper's, computed from the table rows.
-
-    1. Task order: :func:`~handkit.reports.tables.ordering_note` over the task scenarios, our mean
-       time to success against the paper's bounds (the paper gives only ``< limit``, so its order
-       is the order of the bounds).
-    2. Ours vs the paper per figure: the circle runs' mean end-to-end error and delay against the
-       paper's (``<`` / ``>``; "no run" when none has the end-to-end figure), and for each task
-       whether the paper's result (every trial succeeded within the limit) reproduced.
+    """One note line comparing our rows with the paper's, computed from the table rows: the circle
+    runs' mean end-to-end error and delay against the paper's (``<`` / ``>``; "not compared" when no
+    run has the end-to-end figure), and for each task whether the paper's result (every trial
+    succeeded within its limit) reproduced over our undisturbed runs. The paper gives only upper
+    bounds for the tasks, so there is no task ordering to compare; runs with injected disturbances
+    (dropouts, swaps, noise) are failure tests and are counted apart.
     """
     ours = [r for r in rows if not str(r["run"]).startswith("paper")]
-    tasks = []
-    for scenario, limit in TELEOP_TASK_LIMITS_S.items():
-        for r in ours:
-            if r.get("scenario") == scenario:
-                tasks.append((scenario, _number(r.get("time to success s")), limit))
-    notes = [ordering_note("time to success s (paper: its upper bounds)", tasks, subject="task order")]
     parts = _circle_vs_paper(ours)
     for scenario, limit in TELEOP_TASK_LIMITS_S.items():
-        runs = [r for r in ours if r.get("scenario") == scenario]
+        runs = [r for r in ours if r.get("scenario") == scenario and not r.get("disturbance")]
+        disturbed = sum(1 for r in ours if r.get("scenario") == scenario and r.get("disturbance"))
+        apart = f" ({disturbed} run(s) with injected disturbances not counted)" if disturbed else ""
         if not runs:
-            parts.append(f"{scenario}: not compared (no run)")
+            parts.append(f"{scenario}: not compared (no undisturbed run){apart}")
             continue
         ok = sum(1 for r in runs if r.get("success") == "yes"
                  and (_number(r.get("time to success s")) or np.inf) < limit)
-        parts.append(f"{scenario}: {ok}/{len(runs)} of our runs succeeded within the paper's {limit:g} s (paper: all "
-                     f"trials) -> paper's result reproduced: {'yes' if ok == len(runs) else 'no'}")
-    notes.append("ours vs the paper (computed from the rows above): " + "; ".join(parts) + ".")
-    return notes
+        parts.append(f"{scenario}: {ok}/{len(runs)} of our undisturbed runs succeeded within the paper's {limit:g} s "
+                     f"(paper: all trials) -> paper's result reproduced: {'yes' if ok == len(runs) else 'no'}{apart}")
+    return ["ours vs the paper (computed from the rows above): " + "; ".join(parts) + "."]
 
 
 def teleop_b8(
