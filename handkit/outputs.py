@@ -48,7 +48,8 @@ def _umask() -> int:
     return mask
 
 
-def _normal_mode(path: Path, directory: bool) -> None:
+def normal_mode(path: str | os.PathLike, directory: bool = False) -> None:
+    """Give ``path`` the permissions a plain ``open`` / ``mkdir`` would (``mkstemp`` / ``mkdtemp`` make 0600 / 0700)."""
     os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
 
 
@@ -120,7 +121,7 @@ def atomic_output_dir(out: str | os.PathLike, tool: str, inputs: Iterable[str | 
     except OSError as e:
         raise OutputError(f"{out}: cannot create the output beside it in {out.parent} ({e.strerror or e})") from e
     try:
-        _normal_mode(tmp, directory=True)
+        normal_mode(tmp, directory=True)
         yield tmp
         marker = {"tool": tool, "written": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")}
         (tmp / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
@@ -179,7 +180,7 @@ def _record_output_file(path: Path, tool: str) -> None:
     entries[path.name] = {"tool": tool}
     tmp = path.parent / f".{LEDGER}.tmp-{os.getpid()}"
     tmp.write_text(json.dumps(dict(sorted(entries.items())), indent=2) + "\n", encoding="utf-8")
-    _normal_mode(tmp, directory=False)
+    normal_mode(tmp, directory=False)
     os.replace(tmp, path.parent / LEDGER)
 
 
@@ -198,7 +199,7 @@ def atomic_output_file(out: str | os.PathLike, tool: str, inputs: Iterable[str |
     tmp = Path(name)
     try:
         yield tmp
-        _normal_mode(tmp, directory=False)
+        normal_mode(tmp, directory=False)
         os.replace(tmp, out)
         _record_output_file(out, tool)
     except BaseException:

@@ -220,3 +220,14 @@ def test_unreadable_dataset_files_are_named(tmp_path, capsys):
         read_dataset(out)
     assert data_main(["stats", str(out)]) == 2
     assert "manifest.json: not UTF-8" in capsys.readouterr().out
+
+
+def test_metrics_files_get_the_umask_permissions(tmp_path):
+    from handkit.metrics.record import write_metrics
+
+    old = os.umask(0o022)
+    try:
+        path = write_metrics(tmp_path, {"metrics": {}})
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644

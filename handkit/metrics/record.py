@@ -15,6 +15,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from handkit.outputs import normal_mode
+
 METRICS_FORMAT = "handkit-metrics"
 METRICS_VERSION = 1
 METRICS_FILE = "metrics.json"
@@ -39,6 +41,7 @@ def write_metrics(folder: str | os.PathLike, record: dict[str, Any]) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=".metrics-", suffix=".json", dir=folder)
     with os.fdopen(fd, "w") as f:
         json.dump(record, f, indent=2, sort_keys=True)
+    normal_mode(tmp)
     path = folder / METRICS_FILE
     os.replace(tmp, path)
     return path
