@@ -1,15 +1,14 @@
-"""Palm frame, quaternion helpers and finger bend angles (handkit.geometry, SPEC §6)."""
+"""Palm frame, quaternion helpers and finger bend angles (handkit.hand.joint_geometry, handkit.rotations, SPEC §6)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from handkit.data.synth.gestures import GESTURES, sample_articulation
-from handkit.data.synth.hand_model import MIRROR, forward_kinematics
-from handkit.geometry import (
-    finger_bend_angles,
-    palm_frame,
+from handkit.hand.gestures import GESTURES, sample_articulation
+from handkit.hand.joint_geometry import finger_bend_angles, palm_frame, set_finger_bends
+from handkit.hand.kinematics import MIRROR, forward_kinematics
+from handkit.rotations import (
     quat_angle,
     quat_continuous,
     quat_inverse,
@@ -18,7 +17,6 @@ from handkit.geometry import (
     quat_to_rotmat,
     rotate_quat_frame,
     rotmat_to_quat,
-    set_finger_bends,
 )
 from handkit.skeleton import bone_vectors
 

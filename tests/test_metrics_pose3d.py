@@ -7,7 +7,7 @@ import pytest
 from scipy.linalg import orthogonal_procrustes
 from scipy.spatial.transform import Rotation
 
-from handkit import geometry
+from handkit import alignment
 from handkit.metrics import EvalUtil, align_prediction, pose3d_metrics
 
 
@@ -114,13 +114,13 @@ def test_procrustes_matches_freihand_including_reflection():
     noisy = gt + rng.normal(scale=5.0, size=gt.shape)
     mirrored = gt * np.array([-1.0, 1.0, 1.0])  # best orthogonal map is a reflection
     for pred in (noisy, mirrored):
-        ours = geometry.procrustes_align(pred, gt)
+        ours = alignment.procrustes_align(pred, gt)
         for i in range(len(gt)):
             ref, R = _reference_align_w_scale(gt[i].copy(), pred[i].copy())
             np.testing.assert_allclose(ours[i], ref, atol=1e-9)
     _, R = _reference_align_w_scale(gt[0].copy(), mirrored[0].copy())
     assert np.linalg.det(R) == pytest.approx(-1.0)
-    np.testing.assert_allclose(geometry.procrustes_align(mirrored, gt), gt, atol=1e-6)
+    np.testing.assert_allclose(alignment.procrustes_align(mirrored, gt), gt, atol=1e-6)
 
 
 def test_procrustes_with_vis_uses_visible_points_only():
@@ -130,7 +130,7 @@ def test_procrustes_with_vis_uses_visible_points_only():
     vis[:, [4, 8, 12]] = False
     pred = 0.5 * gt + 10.0
     pred[~vis] += 200.0  # corrupt the invisible points
-    out = geometry.procrustes_align(pred, gt, vis)
+    out = alignment.procrustes_align(pred, gt, vis)
     np.testing.assert_allclose(out[vis], gt[vis], atol=1e-6)
     ref, _ = _reference_align_w_scale(gt[0][vis[0]].copy(), pred[0][vis[0]].copy())
     np.testing.assert_allclose(out[0][vis[0]], ref, atol=1e-9)
@@ -139,7 +139,7 @@ def test_procrustes_with_vis_uses_visible_points_only():
 def test_root_scale_inverts_normalisation():
     rng = np.random.default_rng(5)
     gt = _random_hand(rng)
-    normed, _, scale = geometry.normalize_root_relative(gt, 0, (9, 10))
+    normed, _, scale = alignment.normalize_root_relative(gt, 0, (9, 10))
     assert np.allclose(normed[:, 0], 0.0) and np.allclose(
         np.linalg.norm(normed[:, 9] - normed[:, 10], axis=-1), 1.0
     )
@@ -167,7 +167,7 @@ def test_centroid_scale_matches_minimal_hand_on_valid_points():
     rng = np.random.default_rng(7)
     gt, pred = _random_hand(rng, 3)[:, :5], _random_hand(rng, 3)[:, :5]
     vis = np.array([[1, 1, 0, 1, 1], [1, 1, 1, 1, 1], [0, 0, 0, 1, 0]], bool)
-    out = geometry.centroid_scale_align(pred, gt, vis)
+    out = alignment.centroid_scale_align(pred, gt, vis)
     for i in range(2):
         g, p = gt[i][vis[i]], pred[i][vis[i]]
         cg, cp = g.mean(0), p.mean(0)

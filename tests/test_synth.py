@@ -10,9 +10,9 @@ import pytest
 
 from handkit.data import schema
 from handkit.data.synth import GESTURE_NAMES, GESTURES, generate_dataset, render_sample
-from handkit.data.synth import hand_model as hm
-from handkit.data.synth.gestures import PAPER_B_GESTURES, sample_articulation
 from handkit.data.synth.render import VISIBILITY_TOL_MM, joint_radii
+from handkit.hand import kinematics as hm
+from handkit.hand.gestures import PAPER_B_GESTURES, sample_articulation
 from handkit.skeleton import BODY_FORMAT, BODY_KEYPOINT_NAMES, HAND_BONES, bone_vectors
 
 N_CROPS, N_SCENES = 12, 8

@@ -19,6 +19,7 @@ import lightning as L
 import numpy as np
 from torch.utils.data import DataLoader, Dataset
 
+from handkit.alignment import normalize_root_relative
 from handkit.checks import check_number
 from handkit.data.codecs import gaussian_heatmaps, to_heatmap_coords
 from handkit.data.schema import HandDataset, column_array, read_dataset
@@ -30,7 +31,6 @@ from handkit.data.transforms import (
     mirror_crop,
     to_tensor_image,
 )
-from handkit.geometry import normalize_root_relative
 from handkit.skeleton import NUM_HAND_JOINTS, REFERENCE_BONES, ROOT_JOINTS, SIDE_SWAP, SIDES
 
 

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from handkit import geometry
+from handkit import alignment
 from handkit.skeleton import NUM_HAND_JOINTS, REFERENCE_BONES, WRIST
 
 ALIGN_MODES = ("none", "root_scale", "root_ratio", "procrustes", "centroid_scale")
@@ -98,7 +98,7 @@ def align_prediction(
     scale_bone: tuple[int, int] = REFERENCE_BONES["middle_mcp_pip"],
     vis: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Align pred (N, K, 3) onto gt (N, K, 3) by one protocol (see :mod:`handkit.geometry`).
+    """Align pred (N, K, 3) onto gt (N, K, 3) by one protocol (see :mod:`handkit.alignment`).
 
     none: unchanged. root_scale: RHD (pred normalised root-relative, times GT ``scale_bone``
     length, plus GT root). root_ratio: Minimal-Hand RHD variant. procrustes: FreiHAND
@@ -108,13 +108,13 @@ def align_prediction(
     if mode == "none":
         return np.asarray(pred, dtype=np.float64)
     if mode == "root_scale":
-        return geometry.root_scale_align(pred, gt, root, scale_bone)
+        return alignment.root_scale_align(pred, gt, root, scale_bone)
     if mode == "root_ratio":
-        return geometry.root_ratio_align(pred, gt, root, scale_bone)
+        return alignment.root_ratio_align(pred, gt, root, scale_bone)
     if mode == "procrustes":
-        return geometry.procrustes_align(pred, gt, vis)
+        return alignment.procrustes_align(pred, gt, vis)
     if mode == "centroid_scale":
-        return geometry.centroid_scale_align(pred, gt, vis)
+        return alignment.centroid_scale_align(pred, gt, vis)
     raise ValueError(f"unknown alignment {mode!r}; expected one of {ALIGN_MODES}")
 
 

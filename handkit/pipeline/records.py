@@ -14,7 +14,7 @@ File layout (UTF-8, one JSON object per line)::
 ``frame`` groups the records of one camera frame (a frame index with no line is a frame with no
 hand); ``t`` is the frame time in s; ``joints`` are root-relative (wrist = joint 0 at the
 origin); ``wrist`` is the absolute wrist position; ``quat`` the palm orientation of
-:func:`handkit.geometry.palm_frame`; ``gesture`` is optional (null). A number may be null,
+:func:`handkit.hand.joint_geometry.palm_frame`; ``gesture`` is optional (null). A number may be null,
 read as NaN: a failed estimate, which the teleop mapping treats as a missing hand.
 
 Timing. The header may give the stream's frame rate ``fps`` (frames/s, default
@@ -50,13 +50,16 @@ import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from handkit.data.schema import HandDataset
-from handkit.geometry import palm_frame, rotmat_to_quat
+from handkit.hand.joint_geometry import palm_frame
+from handkit.rotations import rotmat_to_quat
 from handkit.skeleton import NUM_HAND_JOINTS, WRIST
+
+if TYPE_CHECKING:
+    from handkit.data.schema import HandDataset
 
 RECORD_SCHEMA = "handkit.hand_records"
 RECORD_SCHEMA_VERSION = "1.0"
@@ -131,7 +134,7 @@ def record_from_joints(
     frame: int, t: float, side: str, joints_abs: np.ndarray, score: float = 1.0, gesture: str | None = None
 ) -> HandRecord:
     """Build a record from absolute camera-frame joints (21, 3) mm: root-relative joints, the
-    wrist and the palm quaternion of :func:`handkit.geometry.palm_frame`."""
+    wrist and the palm quaternion of :func:`handkit.hand.joint_geometry.palm_frame`."""
     j = np.asarray(joints_abs, dtype=np.float64)
     wrist = j[WRIST]
     return HandRecord(

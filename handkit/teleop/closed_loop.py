@@ -2,7 +2,7 @@
 
 The input is a scripted pilot stream (:func:`handkit.teleop.pilots.move_pilot`): its records are the
 ground truth. :func:`render_sequence` draws each frame's hands with the synthetic capsule renderer
-(:mod:`handkit.data.synth.render`; one fixed background, light and camera for the whole sequence);
+(:mod:`handkit.render`; one fixed background, light and camera for the whole sequence);
 :func:`perceive_sequence` then, per hand,
 
 1. crops the hand from its box exactly as :class:`handkit.data.datamodule.Pose3DDataset` does
@@ -30,12 +30,13 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from handkit.data.codecs import from_heatmap_coords
-from handkit.data.synth import hand_model as hm
-from handkit.data.synth.gestures import GESTURES
-from handkit.data.synth.render import LABEL_BODY, SIDE_LABELS, Capsules, compose, mask_box
 from handkit.data.transforms import crop_hand, mirror_crop, to_tensor_image
+from handkit.hand.gestures import GESTURES
+from handkit.hand.kinematics import forward_kinematics
+from handkit.hand.shape import FOREARM_STUB, WRIST_RADIUS, hand_capsules, palm_faces
 from handkit.models import create_model
 from handkit.pipeline.records import HandRecord, record_from_joints
+from handkit.render import LABEL_BODY, SIDE_LABELS, Capsules, compose, mask_box
 from handkit.skeleton import REFERENCE_BONES, WRIST
 
 #: Largest distance (mm) a record's joints may be from the rigidly posed gesture preset.
@@ -117,10 +118,10 @@ def render_sequence(frames: Sequence[Sequence[HandRecord]], gesture: str, image_
     K = framing_intrinsics(np.concatenate([r.joints_abs for r in recs]), image_size)
     geometry = {}
     for side in sorted({r.side for r in recs}):
-        local, bone_frames = hm.forward_kinematics(GESTURES[gesture], side=side)
-        geometry[side] = (local, hm.hand_capsules(local, bone_frames, 1.0, side), hm.palm_faces(1.0, side))
+        local, bone_frames = forward_kinematics(GESTURES[gesture], side=side)
+        geometry[side] = (local, hand_capsules(local, bone_frames, 1.0, side), palm_faces(1.0, side))
     skin = np.array([0.87, 0.67, 0.54])
-    forearm_end, forearm_r0, forearm_r1 = hm.FOREARM_STUB
+    forearm_end, forearm_r0, forearm_r1 = FOREARM_STUB
     rgb, depth = [], []
     boxes = {side: np.full((len(frames), 4), np.nan) for side in geometry}
     for i, recs in enumerate(frames):
@@ -200,7 +201,7 @@ def load_estimator(ckpt_path: str | Path) -> PoseEstimator:
 def reference_bone_mm(bone: str) -> float:
     """Length (mm) of the reference bone ``bone`` of the pilot's hand (the synthetic hand at scale 1;
     with a real pilot, a calibrated measurement)."""
-    joints, _ = hm.forward_kinematics(np.zeros((5, 4)))
+    joints, _ = forward_kinematics(np.zeros((5, 4)))
     i, j = REFERENCE_BONES[bone]
     return float(np.linalg.norm(joints[i] - joints[j]))
 
@@ -249,7 +250,7 @@ def _predict(estimator: PoseEstimator, crops: np.ndarray, batch: int = 64) -> tu
 
 def perceive_sequence(seq: RenderedSequence, estimator: PoseEstimator, gesture: str | None = None,
                       depth_window: int = 5, depth_gap_mm: float = 100.0,
-                      wrist_depth_offset_mm: float = hm.WRIST_RADIUS) -> tuple[list[list[HandRecord]], dict[str, float]]:
+                      wrist_depth_offset_mm: float = WRIST_RADIUS) -> tuple[list[list[HandRecord]], dict[str, float]]:
     """Estimate every visible hand of ``seq`` -> (record stream, perception errors vs the rendered truth).
 
     The wrist depth is the median over ``depth_window``² pixels around the predicted wrist, of those

@@ -30,6 +30,19 @@ class IKSolution:
     velocity_clamped: bool
 
 
+def mj_mat_to_quat(matrix: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) or (9,) -> unit quaternion (4,) wxyz by MuJoCo's ``mju_mat2Quat`` (w may be < 0).
+
+    The IK's conversion, kept instead of :func:`handkit.rotations.rotmat_to_quat` (the same rotation
+    within 1e-15, with w >= 0): it is two orders of magnitude faster on one matrix, and the grasp
+    targets of :mod:`handkit.teleop.scenarios` are converted with it too, because their contact runs
+    turn a one-ulp change of a target into millimetres.
+    """
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix, dtype=np.float64).ravel())
+    return quat
+
+
 def dls_step(jac: np.ndarray, error: np.ndarray, damping: float) -> np.ndarray:
     """Damped least squares dq = Jᵀ (J Jᵀ + λ² I)⁻¹ e for J (6, n), e (6,) -> dq (n,) (ROBOT.md §3)."""
     jjt = jac @ jac.T
@@ -55,7 +68,6 @@ class DLSIK:
         self.data = robot.make_data()
         self._jacp = np.zeros((3, robot.model.nv))
         self._jacr = np.zeros((3, robot.model.nv))
-        self._quat = np.zeros(4)
         self._rot = np.zeros(3)
 
     def _forward(self, arm: str, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -65,8 +77,8 @@ class DLSIK:
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
         site = self.robot.tcp_site[arm]
-        mujoco.mju_mat2Quat(self._quat, data.site_xmat[site])
-        return data.site_xpos[site].copy(), self._quat.copy(), data.site_xmat[site].reshape(3, 3).copy()
+        xmat = data.site_xmat[site]
+        return data.site_xpos[site].copy(), mj_mat_to_quat(xmat), xmat.reshape(3, 3).copy()
 
     def error(self, pos: np.ndarray, quat: np.ndarray, target_pos: np.ndarray, target_quat: np.ndarray,
               rot: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ list and emits one :class:`~handkit.teleop.types.ArmCommand` per arm:
 - f3 orientation, incremental: ``O_R,i = (ΔO_H)^k_o ⊗ O_R,i-1``, ``ΔO_H = O_H,i ⊗ O_H,i-1^-1``
   expressed in robot axes, O_H the palm frame of the 3D joints;
 - f4 fingers: ``G_R = clip(k_g ⊙ (θ - θ_open), 0, upper)``, θ the bend angles of
-  :func:`handkit.geometry.finger_bend_angles`, θ_open those of the pilot's relaxed open hand;
+  :func:`handkit.hand.joint_geometry.finger_bend_angles`, θ_open those of the pilot's relaxed open hand;
   or, in ``mode="semantic"``, the stored posture of the record's gesture (paper B Table II);
 - shared control (paper B eq. 14): when an object orientation is given for an arm, the wrist
   angle follows it, ``A_R = μ A_O`` on the axis-angle, applied to the arm's initial orientation.
@@ -35,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from handkit.data.synth.gestures import GESTURES
-from handkit.data.synth.hand_model import forward_kinematics
-from handkit.geometry import (
-    finger_bend_angles,
-    palm_frame,
+from handkit.hand.gestures import GESTURES
+from handkit.hand.joint_geometry import finger_bend_angles, palm_frame, set_finger_bends
+from handkit.hand.kinematics import forward_kinematics
+from handkit.pipeline.records import HandRecord, record_from_joints
+from handkit.rotations import (
     quat_angle,
     quat_inverse,
     quat_multiply,
@@ -47,9 +47,7 @@ from handkit.geometry import (
     quat_to_rotmat,
     rotate_quat_frame,
     rotmat_to_quat,
-    set_finger_bends,
 )
-from handkit.pipeline.records import HandRecord, record_from_joints
 from handkit.skeleton import SIDE_SWAP
 from handkit.teleop.types import INSPIRE_LOWER, INSPIRE_UPPER, ArmCommand
 

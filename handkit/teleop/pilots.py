@@ -1,7 +1,7 @@
 """Scripted pilots: seeded human hand streams (frames of 21-joint 3D hand records) at 30 Hz.
 
 A stream is ``list[list[HandRecord]]``: one list of records per camera frame. The hands are the
-synthetic hand model (:func:`handkit.data.synth.hand_model.forward_kinematics`) in a gesture
+synthetic hand model (:func:`handkit.hand.kinematics.forward_kinematics`) in a gesture
 preset, placed in the camera frame (mm) so that the teleop mapping of ``config`` turns them into
 the wanted robot path:
 
@@ -28,9 +28,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from handkit.data.synth.gestures import GESTURES
-from handkit.data.synth.hand_model import forward_kinematics
-from handkit.geometry import palm_frame
+from handkit.hand.gestures import GESTURES
+from handkit.hand.joint_geometry import palm_frame
+from handkit.hand.kinematics import forward_kinematics
 from handkit.pipeline.records import HandRecord, record_from_joints
 from handkit.skeleton import SIDE_SWAP
 from handkit.teleop.mapping import (

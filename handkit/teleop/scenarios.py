@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
+from handkit.rotations import slerp
+from handkit.teleop.ik import mj_mat_to_quat
 from handkit.teleop.robot import scene
 from handkit.teleop.types import ArmCommand
 
@@ -25,12 +26,6 @@ GRASP_MATRIX = {
     "right": np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]),
     "left": np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]),
 }
-
-
-def _mat_quat(matrix: np.ndarray) -> np.ndarray:
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix, dtype=np.float64).ravel())
-    return quat
 
 
 def reference_path(shape: str, t: np.ndarray, period: float, radius: float = 0.1) -> np.ndarray:
@@ -74,19 +69,6 @@ def move_frames(start: dict[str, ArmCommand], shape: str, period: float, duratio
     paths = {a: move_targets(c.pos, a, shape, t, period, radius) for a, c in start.items()}
     return [{a: ArmCommand(pos=paths[a][k], quat=c.quat, hand=c.hand) for a, c in start.items()}
             for k in range(len(t))]
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
-    """Spherical interpolation between unit quaternions (wxyz) at fraction s in [0, 1] (shortest arc)."""
-    q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
-    dot = float(q0 @ q1)
-    if dot < 0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:
-        q = q0 + s * (q1 - q0)
-        return q / np.linalg.norm(q)
-    angle = np.arccos(dot)
-    return (np.sin((1 - s) * angle) * q0 + np.sin(s * angle) * q1) / np.sin(angle)
 
 
 def interpolate_keyframes(keyframes: Keyframes, t: float) -> dict[str, ArmCommand]:
@@ -135,7 +117,7 @@ def box_carry_keyframes(start: dict[str, ArmCommand]) -> Keyframes:
     The squeeze presses the thumbs' proximal links (they stand ~3 cm proud of the palm) into the faces.
     """
     centre = scene.BOX_CENTER
-    quat = {a: _mat_quat(GRASP_MATRIX[a]) for a in ("left", "right")}
+    quat = {a: mj_mat_to_quat(GRASP_MATRIX[a]) for a in ("left", "right")}
     side = {"left": 1.0, "right": -1.0}
 
     def at(offset_y, lift, shift, hand):
@@ -173,7 +155,7 @@ def cup_insertion_keyframes(start: dict[str, ArmCommand]) -> Keyframes:
     """Right hand grasps cup A from its -y side (fingers wrap its front), lifts 10 cm, moves over cup B, descends
     until A's bottom is :data:`CUP_SEAT_GAP` above B's. Other arms hold their start pose.
     """
-    quat = _mat_quat(GRASP_MATRIX["right"])
+    quat = mj_mat_to_quat(GRASP_MATRIX["right"])
     a_base, b_base = scene.CUP_A_BASE, scene.CUP_B_BASE
     r = scene.CUP_A_RADIUS
     seat_z = b_base[2] + CUP_SEAT_GAP

@@ -16,6 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from handkit.rotations import rotmat_to_quat
 from handkit.teleop.ik import DLSIK
 from handkit.teleop.robot.model import RobotModel
 from handkit.teleop.types import ArmCommand
@@ -31,12 +32,6 @@ def initial_commands(robot: RobotModel, ik: DLSIK) -> dict[str, ArmCommand]:
         pos, quat = ik.fk(arm, robot.init_arm_q[arm])
         commands[arm] = ArmCommand(pos=pos, quat=quat, hand=np.zeros(6))
     return commands
-
-
-def _site_quat(data: mujoco.MjData, site: int) -> np.ndarray:
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, data.site_xmat[site])
-    return quat
 
 
 def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]], ik: DLSIK | None = None,
@@ -59,6 +54,7 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
     hand_target = {a: robot.set_hand(data, a, command[a].hand) for a in robot.arms}
     counts = dict.fromkeys(COUNT_NAMES, 0)
     rows: dict[str, list] = {"t": []}
+    tcp_rot: dict[str, list] = {a: [] for a in robot.arms}  # (3, 3) per step, -> quat_actual at the end
     per_frame: dict[str, list] = {"frame_t": []}
     for a in robot.arms:
         for key in ("pos_target", "pos_ik", "pos_actual", "quat_target", "quat_ik", "quat_actual",
@@ -115,7 +111,7 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
                 rows[f"{a}/pos_ik"].append(ik_pose[a][0])
                 rows[f"{a}/quat_ik"].append(ik_pose[a][1])
                 rows[f"{a}/pos_actual"].append(data.site_xpos[site].copy())
-                rows[f"{a}/quat_actual"].append(_site_quat(data, site))
+                tcp_rot[a].append(data.site_xmat[site].reshape(3, 3).copy())
                 rows[f"{a}/hand_target"].append(hand_target[a])
                 rows[f"{a}/hand_actual"].append(data.qpos[robot.hand_qpos[a]].copy())
                 rows[f"{a}/arm_q_target"].append(q_ik[a])
@@ -126,6 +122,8 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
         k += 1
     if k == 0:
         raise ValueError("simulate: frames is empty")
+    for a in robot.arms:
+        rows[f"{a}/quat_actual"] = rotmat_to_quat(np.asarray(tcp_rot[a]).reshape(-1, 3, 3))
     log = {key: np.asarray(value, dtype=np.float64) for key, value in {**rows, **per_frame}.items()}
     log.update({f"counts/{name}": np.int64(value) for name, value in counts.items()})
     return log

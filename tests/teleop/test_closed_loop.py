@@ -10,11 +10,12 @@ import pytest
 import torch
 from torch import nn
 
+from handkit.alignment import normalize_root_relative
 from handkit.cli.teleop import teleop
 from handkit.data.codecs import to_heatmap_coords
-from handkit.data.synth.render import project
 from handkit.data.transforms import square_crop_affine, warp_points
-from handkit.geometry import normalize_root_relative
+from handkit.hand.shape import FOREARM_STUB, WRIST_RADIUS
+from handkit.render import project
 from handkit.skeleton import REFERENCE_BONES, ROOT_JOINTS
 from handkit.teleop import closed_loop as CL
 from handkit.teleop.mapping import MappingConfig
@@ -58,7 +59,7 @@ def test_render_sequence_shows_both_hands_with_depth(sequence):
             assert (uv >= box[:2] - 2).all() and (uv <= box[2:] + 2).all()  # the joints lie in the mask box
             z = CL.depth_at(sequence.depth[i], project(rec.wrist, sequence.K), 5,
                             CL.nearest_surface_mm(sequence.depth[i], box), 100.0)
-            assert CL.hm.WRIST_RADIUS - 2 <= rec.wrist[2] - z <= CL.hm.FOREARM_STUB[1] + 2  # wrist / forearm skin
+            assert WRIST_RADIUS - 2 <= rec.wrist[2] - z <= FOREARM_STUB[1] + 2  # wrist / forearm skin
     with pytest.raises(ValueError, match="frame 0 holds no hand"):
         CL.render_sequence([[]] + sequence.truth, "5")
 

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from handkit.teleop.ik import DLSIK, dls_step
+from handkit.rotations import quat_to_rotmat, rotmat_to_quat
+from handkit.teleop.ik import DLSIK, dls_step, mj_mat_to_quat
 from handkit.teleop.robot import build_robot
 from handkit.teleop.scenarios import move_targets
 from handkit.teleop.sim import initial_commands
@@ -19,6 +20,24 @@ def test_dls_step_exact_values():
     jac = np.zeros((6, 2))
     jac[0, 0], jac[1, 1] = 2.0, 1.0
     assert np.allclose(dls_step(jac, e, 0.5), [2.0 / 4.25, -2.0 / 1.25])
+
+
+def test_mujoco_and_numpy_matrix_to_quaternion_agree_up_to_sign():
+    """The IK's mju_mat2Quat and the simulation log's rotations.rotmat_to_quat give the same rotation,
+    over all four formula branches: random rotations (mostly trace < 0), near-180° ones, and the axis flips."""
+    rng = np.random.default_rng(0)
+    axis = rng.normal(size=(200, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    half = (np.pi - 10.0 ** rng.uniform(-12, -1, 200)) / 2
+    near_180 = np.concatenate([np.cos(half)[:, None], np.sin(half)[:, None] * axis], 1)
+    rots = np.concatenate([quat_to_rotmat(rng.normal(size=(400, 4))), quat_to_rotmat(near_180),
+                           np.diag([1.0, -1.0, -1.0])[None], np.diag([-1.0, 1.0, -1.0])[None],
+                           np.diag([-1.0, -1.0, 1.0])[None], np.eye(3)[None]])
+    ours = rotmat_to_quat(rots)
+    theirs = np.stack([mj_mat_to_quat(r) for r in rots])
+    sign = np.where((ours * theirs).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    np.testing.assert_allclose(ours, sign * theirs, rtol=0, atol=1e-15)
+    assert (ours[:, 0] >= 0).all()
 
 
 def test_converges_on_random_reachable_targets(robot):

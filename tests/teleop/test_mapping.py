@@ -11,16 +11,11 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
 from handkit.cli.common import CONF_DIR
-from handkit.data.synth.gestures import GESTURES
-from handkit.data.synth.hand_model import forward_kinematics
-from handkit.geometry import (
-    finger_bend_angles,
-    palm_frame,
-    quat_angle,
-    quat_multiply,
-    quat_to_rotmat,
-)
+from handkit.hand.gestures import GESTURES
+from handkit.hand.joint_geometry import finger_bend_angles, palm_frame
+from handkit.hand.kinematics import forward_kinematics
 from handkit.pipeline.records import record_from_joints
+from handkit.rotations import quat_angle, quat_multiply, quat_to_rotmat
 from handkit.teleop.mapping import (
     CAMERA_TO_ROBOT,
     COUNTER_NAMES,

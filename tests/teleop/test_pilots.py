@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handkit.data.synth.gestures import GESTURES
-from handkit.data.synth.hand_model import forward_kinematics
+from handkit.hand.gestures import GESTURES
+from handkit.hand.kinematics import forward_kinematics
 from handkit.pipeline.records import FRAME_TIME_TOLERANCE, read_records, write_records
 from handkit.skeleton import bone_vectors
 from handkit.teleop.mapping import MappingConfig, TeleopMapper, initial_commands

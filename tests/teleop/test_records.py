@@ -15,9 +15,9 @@ from handkit.data.schema import (
     table_from_records,
     write_tables,
 )
-from handkit.data.synth.gestures import GESTURES
-from handkit.data.synth.hand_model import forward_kinematics
-from handkit.geometry import palm_frame, quat_to_rotmat
+from handkit.hand.gestures import GESTURES
+from handkit.hand.joint_geometry import palm_frame
+from handkit.hand.kinematics import forward_kinematics
 from handkit.pipeline.records import (
     MAX_RECORD_GAP_S,
     MAX_STREAM_DURATION_S,
@@ -28,6 +28,7 @@ from handkit.pipeline.records import (
     records_from_dataset,
     write_records,
 )
+from handkit.rotations import quat_to_rotmat
 
 
 def joints_at(wrist, side="right", gesture="5"):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handkit.data.synth.hand_model import rot_x, rot_y, rot_z
+from handkit.rotations import rot_x, rot_y, rot_z
 
 #: Keypoints of the neutral body (nose, neck, shoulders L/R, elbows/wrists filled per sample, hips).
 _NOSE = np.array([0.0, -150.0, -95.0])

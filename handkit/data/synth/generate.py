@@ -20,8 +20,8 @@ from rich.progress import track
 
 from handkit.checks import check_number
 from handkit.data import schema
-from handkit.data.synth.gestures import GESTURE_NAMES, GESTURE_VOCAB
 from handkit.data.synth.render import Frame, render_crop, render_scene
+from handkit.hand.gestures import GESTURE_NAMES, GESTURE_VOCAB
 from handkit.skeleton import BODY_FORMAT
 
 KINDS = ("crops", "scenes")

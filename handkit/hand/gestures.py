@@ -3,7 +3,7 @@
 The presets are hand-tuned approximations of static ASL handshapes (seen on a right hand), not
 measured poses: paper B's Table II set "5", "C", "7", "F", "O", "R", "D" plus "A" (fist, thumb at
 the side), "1" (point), "V", "Y" and "L". Each is a (5, 4) array in the convention of
-:mod:`handkit.data.synth.hand_model` (rows thumb..little; fingers: MCP flex, MCP abd, PIP, DIP;
+:mod:`handkit.hand.kinematics` (rows thumb..little; fingers: MCP flex, MCP abd, PIP, DIP;
 thumb: CMC flex, CMC abd, MCP, IP), degrees. The preset name is the gesture label
 (vocabulary :data:`GESTURE_VOCAB`).
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from handkit.data.synth.hand_model import clip_to_limits
+from handkit.hand.kinematics import clip_to_limits
 
 GESTURE_VOCAB = "synth_asl_approx"
 
