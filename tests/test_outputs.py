@@ -222,12 +222,13 @@ def test_unreadable_dataset_files_are_named(tmp_path, capsys):
     assert "manifest.json: not UTF-8" in capsys.readouterr().out
 
 
-def test_metrics_files_get_the_umask_permissions(tmp_path):
+def test_metrics_files_and_record_streams_get_the_umask_permissions(tmp_path):
     from handkit.metrics.record import write_metrics
+    from handkit.pipeline.records import write_records
 
     old = os.umask(0o022)
     try:
-        path = write_metrics(tmp_path, {"metrics": {}})
+        paths = [write_metrics(tmp_path, {"metrics": {}}), write_records(tmp_path / "s.jsonl", [])]
     finally:
         os.umask(old)
-    assert path.stat().st_mode & 0o777 == 0o644
+    assert [p.stat().st_mode & 0o777 for p in paths] == [0o644, 0o644]

@@ -55,6 +55,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from handkit.hand.joint_geometry import palm_frame
+from handkit.outputs import normal_mode
 from handkit.rotations import rotmat_to_quat
 from handkit.skeleton import NUM_HAND_JOINTS, WRIST
 
@@ -317,6 +318,7 @@ def write_records(path: str | os.PathLike, frames: Sequence[Sequence[HandRecord]
                 for j, rec in enumerate(recs):
                     timing.check(rec.frame, rec.t, f"write_records({path}): frames[{i}][{j}]")
                     f.write(json.dumps(record_to_dict(rec), allow_nan=False) + "\n")
+        normal_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
