@@ -58,7 +58,7 @@ def protocol_settings(cfg: DictConfig, run_task: str, run_metric: DictConfig) ->
                          f"(its keys: {sorted(run_metric)})")
     base_file = Path(CONF_DIR) / "protocol" / f"{choice}.yaml"
     base = OmegaConf.to_container(OmegaConf.load(base_file)) if choice and base_file.is_file() else {}
-    changed = {k: v for k, v in chosen.items() if k not in ("name", "task") and base.get(k) != v}
+    changed = {k: v for k, v in chosen.items() if k != "name" and base.get(k) != v}
     if changed:
         name = chosen.get("name") or run_metric.get("name")
         chosen["name"] = f"{name} [{', '.join(f'{k}={v}' for k, v in sorted(changed.items()))}]"

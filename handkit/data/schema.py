@@ -32,7 +32,7 @@ import contextlib
 import dataclasses
 import json
 import os
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -213,13 +213,11 @@ def table_from_columns(table: str, num_rows: int, columns: dict[str, Any]) -> pa
     return pa.Table.from_arrays(arrays, schema=arrow_schema(table))
 
 
-@contextlib.contextmanager
 def atomic_dataset_dir(out: str | os.PathLike, tool: str = "handkit", inputs: Iterable[str | os.PathLike] = (),
-                       force: bool = False) -> Iterator[Path]:
-    """Yield a temporary folder beside ``out`` that replaces it in one rename when the block succeeds
+                       force: bool = False) -> contextlib.AbstractContextManager[Path]:
+    """A temporary folder beside ``out`` that replaces it in one rename when the block succeeds
     (:func:`handkit.outputs.atomic_output_dir`: ``out`` must be absent, empty or a handkit output)."""
-    with atomic_output_dir(out, tool, inputs, force) as tmp:
-        yield tmp
+    return atomic_output_dir(out, tool, inputs, force)
 
 
 def make_manifest(dataset: str, samples: pa.Table, image_root: str = ".", **extra: Any) -> dict[str, Any]:
