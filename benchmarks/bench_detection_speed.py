@@ -38,8 +38,8 @@ from torch.utils.flop_counter import FlopCounterMode
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
 
 from benchmarks.machine import machine_line
-from handkit.cli.common import cpu_has_native_bf16
-from handkit.cli.export import model_from_config
+from handkit.checkpoints import model_from_config
+from handkit.config import cpu_has_native_bf16
 from handkit.export import DetectorWithDecoding, export_onnx
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"

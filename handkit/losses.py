@@ -11,7 +11,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from handkit.data.codecs import fk_hand_points, from_heatmap_coords, soft_argmax_2d, windowed_soft_argmax
+from handkit.codecs.heatmap import decode_heatmaps, windowed_soft_argmax
+from handkit.models.body_fk import fk_hand_points
 from handkit.skeleton import HAND_BONES, HAND_PARTS, bone_vectors
 
 #: Below this squared length a vector is treated as zero (length 0, zero gradient).
@@ -88,14 +89,14 @@ def cascade_loss(
 
 
 def pose_regression_loss(
-    joints3d: torch.Tensor,
-    part_joints3d: dict[str, torch.Tensor] | None,
+    kp3d_norm: torch.Tensor,
+    part_kp3d_norm: dict[str, torch.Tensor] | None,
     target: torch.Tensor,
     joint_mask: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """L_PR = Σ_{s ∈ {A, P, F1..F5}} L_Rs,  L_Rs = 1/|s| Σ_{j∈s} ||Ĵ_j − J_j||², batch mean.
 
-    joints3d (B, 21, 3) is the entire hand A; part_joints3d part -> (B, |s|, 3) (None for the
+    kp3d_norm (B, 21, 3) is the entire hand A; part_kp3d_norm part -> (B, |s|, 3) (None for the
     baseline, then only s = A); target (B, 21, 3). |s| is the part size (masked joints add 0).
     """
 
@@ -105,8 +106,8 @@ def pose_regression_loss(
             sq = sq * joint_mask[:, idx].to(sq.dtype)
         return sq.sum(1).mean() / len(idx)
 
-    total = part_term(joints3d, list(range(joints3d.shape[1])))
-    for part, pred in (part_joints3d or {}).items():
+    total = part_term(kp3d_norm, list(range(kp3d_norm.shape[1])))
+    for part, pred in (part_kp3d_norm or {}).items():
         total = total + part_term(pred, list(HAND_PARTS[part]))
     return total
 
@@ -139,7 +140,7 @@ def bone_direction_loss(
 def pose3d_total_loss(
     outputs: dict,
     target_heatmaps: torch.Tensor,
-    target_joints3d: torch.Tensor,
+    target_kp3d_norm: torch.Tensor,
     *,
     use_bone_loss: bool,
     lambda_hm: float = 0.1,
@@ -152,7 +153,7 @@ def pose3d_total_loss(
 
     outputs: :class:`handkit.models.pose3dnet.Pose3DNet` output dict (``part_*`` keys present
     for the cascade variant: L_Ca and the part terms of L_PR are used only then).
-    target_heatmaps (B, 21, h, w) at the stacks' resolution; target_joints3d (B, 21, 3) root-
+    target_heatmaps (B, 21, h, w) at the stacks' resolution; target_kp3d_norm (B, 21, 3) root-
     relative, normalised by the reference bone — the bone losses act on these normalised units.
     Default λ are the paper's (0.1, 1, 0.001, 0.1); paper A does not say whether its joints were in
     mm or normalised units when choosing them, so they are configs.
@@ -166,12 +167,12 @@ def pose3d_total_loss(
         terms["loss_ca"] = cascade_loss(outputs["part_heatmaps"], target_heatmaps, joint_mask)
         heatmap_total = heatmap_total + terms["loss_ca"]
     terms["loss_pr"] = pose_regression_loss(
-        outputs["joints3d"], outputs.get("part_joints3d"), target_joints3d, joint_mask
+        outputs["kp3d_norm"], outputs.get("part_kp3d_norm"), target_kp3d_norm, joint_mask
     )
     total = lambda_hm * heatmap_total + lambda_pr * terms["loss_pr"]
     if use_bone_loss:
-        terms["loss_len"] = bone_length_loss(outputs["joints3d"], target_joints3d, joint_mask)
-        terms["loss_dir"] = bone_direction_loss(outputs["joints3d"], target_joints3d, joint_mask)
+        terms["loss_len"] = bone_length_loss(outputs["kp3d_norm"], target_kp3d_norm, joint_mask)
+        terms["loss_dir"] = bone_direction_loss(outputs["kp3d_norm"], target_kp3d_norm, joint_mask)
         total = total + lambda_len * terms["loss_len"] + lambda_dir * terms["loss_dir"]
     terms["loss"] = total
     return terms
@@ -251,9 +252,10 @@ def biological_constraint_loss(
     sides: torch.Tensor,
     mask: torch.Tensor,
     stride: int,
-    fk_ratio: float = 0.3,
-    window: int = 2,
-    body_beta: float = 100.0,
+    *,
+    fk_ratio: float,
+    window: int,
+    body_beta: float,
 ) -> torch.Tensor:
     """L_b = 1/N Σ_k ||c_k − P_{s_k}|| / D (SPEC §2), differentiable through both heatmaps.
 
@@ -269,7 +271,7 @@ def biological_constraint_loss(
     keep = mask & (sides >= 0)
     channels = torch.where(keep, labels, 0).long()
     centers = (windowed_soft_argmax(center_logits, cells, channels, window) + 0.5) * stride  # (B, M, 2) px
-    body_px = from_heatmap_coords(soft_argmax_2d(body_heatmaps, body_beta), stride)
+    body_px = decode_heatmaps(body_heatmaps, stride, body_beta)
     hand_px = fk_hand_points(body_px, fk_ratio)  # (B, 2, 2)
     target = hand_px.gather(1, sides.clamp(min=0).long()[..., None].expand(*sides.shape, 2))  # (B, M, 2)
     dist = torch.linalg.vector_norm(centers - target, dim=-1)
@@ -283,19 +285,19 @@ def detection_total_loss(
     targets: dict[str, torch.Tensor],
     weights: dict[str, float] | None = None,
     stride: int = 4,
-    fk_ratio: float = 0.3,
-    bio_window: int = 2,
-    body_beta: float = 100.0,
-) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    body: dict[str, float] | None = None,
+) -> dict[str, torch.Tensor]:
     """Detector loss ``L_ce + λ_s L_size + λ_o L_off [+ λ_co L_co] [+ λ_hm L_hm + λ_b L_b]`` (SPEC §2).
 
     outputs: a detector's dict (``center``, ``size``, ``offset``; ``corners`` and ``body`` when
-    present add their terms). targets: :func:`handkit.data.codecs.encode_centernet_targets`'s
+    present add their terms). targets: :func:`handkit.codecs.centernet.encode_centernet_targets`'s
     dict plus, for ``body``, ``body_heatmaps`` (B, 10, h, w), ``body_visible`` (B, 10),
     ``labels`` (B, M) and ``sides`` (B, M). weights: keys of DETECTION_LOSS_WEIGHTS (defaults
-    for missing ones). stride, fk_ratio, bio_window, body_beta: :func:`biological_constraint_loss`
-    (use the model's ``stride``, ``fk_ratio`` and ``body_beta``). Returns (total, unweighted terms ``loss_center``, ``loss_size``,
-    ``loss_offset``, ``loss_corner``, ``loss_body``, ``loss_bio``).
+    for missing ones). stride: the model's output stride. body: the keyword arguments
+    ``fk_ratio``, ``window``, ``body_beta`` of :func:`biological_constraint_loss` (the model's
+    ``fk_ratio`` / ``body_beta``), required when ``outputs`` has ``body``.
+    Returns the unweighted terms ``loss_center``, ``loss_size``, ``loss_offset`` [, ``loss_corner``]
+    [, ``loss_body``, ``loss_bio``] and ``loss``, the weighted total.
     """
     unknown = set(weights or {}) - set(DETECTION_LOSS_WEIGHTS)
     if unknown:
@@ -312,10 +314,13 @@ def detection_total_loss(
         terms["loss_corner"] = center_focal_loss(outputs["corners"], targets["corners"])
         total = total + lam["lambda_corner"] * terms["loss_corner"]
     if "body" in outputs:
+        if body is None:
+            raise ValueError("detection_total_loss: outputs have 'body' heatmaps but no body settings "
+                             "(fk_ratio, window, body_beta) were given")
         terms["loss_body"] = body_heatmap_loss(outputs["body"], targets["body_heatmaps"], targets["body_visible"])
         terms["loss_bio"] = biological_constraint_loss(
-            outputs["center"], outputs["body"], index, targets["labels"], targets["sides"], mask,
-            stride, fk_ratio, bio_window, body_beta,
+            outputs["center"], outputs["body"], index, targets["labels"], targets["sides"], mask, stride, **body
         )
         total = total + lam["lambda_body"] * terms["loss_body"] + lam["lambda_bio"] * terms["loss_bio"]
-    return total, terms
+    terms["loss"] = total
+    return terms

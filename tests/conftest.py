@@ -11,7 +11,7 @@ from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
-from handkit.cli.common import CONF_DIR, register_resolvers
+from handkit.config import CONF_DIR, register_resolvers
 
 torch.set_num_threads(2)
 register_resolvers()

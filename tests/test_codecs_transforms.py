@@ -1,11 +1,15 @@
 import numpy as np
 
-from handkit.data.codecs import gaussian_heatmaps, to_heatmap_coords
+import torch
+
+from handkit.codecs.heatmap import encode_heatmaps, to_heatmap_coords
 from handkit.data.transforms import AugmentConfig, apply_pipeline, build_pipeline, crop_hand
 
 
 def test_gaussian_heatmap_peak_location_and_invalid_joints():
-    maps = gaussian_heatmaps(np.array([[3.0, 5.0], [1.0, 1.0]]), np.array([True, False]), (8, 10), sigma=1.0)
+    # stride 1: heatmap px = input px
+    maps = encode_heatmaps(torch.tensor([[[3.0, 5.0], [1.0, 1.0]]]), torch.tensor([[True, False]]), (8, 10), 1,
+                           sigma=1.0)[0].numpy()
     assert maps.shape == (2, 8, 10)
     assert np.unravel_index(maps[0].argmax(), maps[0].shape) == (5, 3)
     assert maps[0, 5, 3] == 1.0 and np.isclose(maps[0, 5, 4], np.exp(-0.5))

@@ -11,9 +11,7 @@ from tests.conftest import compose_config
 
 @pytest.mark.parametrize("experiment, override, key", [
     ("pose3d_full", "data.batch_size=0", "data.batch_size"),
-    ("pose3d_full", "data.sigma=-1", "data.sigma"),
     ("pose3d_full", "data.augment.color_jitter=1.5", "data.augment.color_jitter"),
-    ("pose3d_full", "data.heatmap_stride=0", "data.heatmap_stride"),
     ("det_handdetnet", "data.d_max=100", "data.d_max"),
     ("det_handdetnet", "data.num_workers=-2", "data.num_workers"),
 ])
@@ -28,6 +26,10 @@ def test_data_values_are_bounded(tmp_path, experiment, override, key):
     ("pose3d_full", "task.optimizer.lr=nan", "task.optimizer.lr"),
     ("pose3d_full", "task.optimizer.lr=-0.1", "task.optimizer.lr"),
     ("pose3d_full", "task.loss.lambda_dir=-1", "task.loss.lambda_dir"),
+    ("pose3d_full", "task.codec.sigma=-1", "task.codec.sigma"),
+    ("det_handdetnet", "task.codec.min_overlap=1.5", "task.codec.min_overlap"),
+    ("det_handdetnet", "task.codec.radius_rule=exact", "task.codec.radius_rule"),
+    ("det_duhandlocnet", "task.codec.body_sigma=0", "task.codec.body_sigma"),
     ("det_handdetnet", "task.loss.weights.lambda_size=inf", "task.loss.weights.lambda_size"),
     ("det_handdetnet", "task.optimizer.gamma=0", "task.optimizer.gamma"),
 ])

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from handkit.cli.common import CONF_DIR, build
+from handkit.config import CONF_DIR, build
 from tests.conftest import compose_config
 
 EXPERIMENTS = sorted(p.stem for p in (Path(CONF_DIR) / "experiment").glob("*.yaml"))
@@ -38,9 +38,9 @@ def test_experiment_composes_and_builds(experiment, preset, tmp_path, request):
         assert ("body" in out) == (cfg.model.name == "duhandlocnet")
         assert torch.isfinite(task.training_step(batch, 0))
     else:
-        assert out["joints3d"].shape == (2, 21, 3)
-        assert ("part_joints3d" in out) == bool(cfg.model.cascade)
-        assert torch.isfinite(out["joints3d"]).all()
+        assert out["kp3d_norm"].shape == (2, 21, 3)
+        assert ("part_kp3d_norm" in out) == bool(cfg.model.cascade)
+        assert torch.isfinite(out["kp3d_norm"]).all()
 
 
 def test_ablation_configs_differ_only_in_cascade_and_bone(tmp_path):

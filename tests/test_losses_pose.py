@@ -98,14 +98,14 @@ def test_bone_loss_gradients_finite_with_zero_length_bones():
 def test_total_loss_terms_and_weights():
     heat_target = torch.rand(2, 21, 8, 8)
     joints_target = _pose()
-    base = {"heatmaps": [torch.rand(2, 21, 8, 8), torch.rand(2, 21, 8, 8)], "joints3d": _pose(1)}
+    base = {"heatmaps": [torch.rand(2, 21, 8, 8), torch.rand(2, 21, 8, 8)], "kp3d_norm": _pose(1)}
     out = pose3d_total_loss(base, heat_target, joints_target, use_bone_loss=False)
     assert set(out) == {"loss_fe", "loss_pr", "loss"}
     assert out["loss"].item() == pytest.approx(0.1 * out["loss_fe"].item() + out["loss_pr"].item(), rel=1e-6)
 
     cascade = dict(base)
     cascade["part_heatmaps"] = {p: torch.rand(2, len(HAND_PARTS[p]), 4, 4) for p in PART_NAMES}
-    cascade["part_joints3d"] = {p: torch.randn(2, len(HAND_PARTS[p]), 3) for p in PART_NAMES}
+    cascade["part_kp3d_norm"] = {p: torch.randn(2, len(HAND_PARTS[p]), 3) for p in PART_NAMES}
     out = pose3d_total_loss(
         cascade, heat_target, joints_target, use_bone_loss=True, joint_mask=torch.ones(2, 21)
     )

@@ -21,13 +21,13 @@ TINY = {
 def _check_outputs(out, batch, heat, cascade):
     assert len(out["heatmaps"]) == 2
     assert all(h.shape == (batch, 21, heat, heat) for h in out["heatmaps"])
-    assert out["joints3d"].shape == (batch, 21, 3)
-    assert ("part_heatmaps" in out) == ("part_joints3d" in out) == cascade
+    assert out["kp3d_norm"].shape == (batch, 21, 3)
+    assert ("part_heatmaps" in out) == ("part_kp3d_norm" in out) == cascade
     if cascade:
-        assert tuple(out["part_heatmaps"]) == tuple(out["part_joints3d"]) == PART_NAMES
+        assert tuple(out["part_heatmaps"]) == tuple(out["part_kp3d_norm"]) == PART_NAMES
         for p in PART_NAMES:
             assert out["part_heatmaps"][p].shape == (batch, len(HAND_PARTS[p]), heat // 2, heat // 2)
-            assert out["part_joints3d"][p].shape == (batch, len(HAND_PARTS[p]), 3)
+            assert out["part_kp3d_norm"][p].shape == (batch, len(HAND_PARTS[p]), 3)
 
 
 def test_registry():

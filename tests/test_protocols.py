@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
-from handkit.cli.common import CONF_DIR
+from handkit.config import CONF_DIR
 from handkit.tasks.pose3d import score_pose3d
 
 PROTOCOLS = {p.stem: yaml.safe_load(p.read_text()) for p in (Path(CONF_DIR) / "protocol").glob("*.yaml")}

@@ -69,7 +69,7 @@ def test_train_resume_eval_report(tmp_path, synth_crops):
     ed = tmp_path / "ed_unified"
     run_conversion(create_converter("egodexter"), make_egodexter(tmp_path / "EgoDexter"), ed, progress=False)
     out = tmp_path / "eval_ed"
-    over = [f"ckpt_path={ckpt}", "protocol=do_ed", "data=pose3d_folder", f"data.root={ed}", "data.min_joints3d=1",
+    over = [f"ckpt_path={ckpt}", "protocol=do_ed", "data=pose3d_folder", f"data.root={ed}", "data.min_kp3d=1",
             "data.input_size=32"]
     rec = evaluate(compose_config("eval", over, out))
     assert rec["protocol"]["name"] == "do_ed_fingertips" and rec["protocol"]["keypoints"] == [4, 8, 12, 16, 20]

@@ -4,14 +4,12 @@ root: ${paths.data_dir}/synth_crops_${data.synth.image_size}_n${data.synth.n}_s$
 batch_size: 8
 num_workers: 2
 input_size: 256
-heatmap_stride: 4
-sigma: 2.0
 crop_enlarge: 1.2
 root_joint: middle_mcp
 scale_bone: middle_mcp_pip
 cache_images: false
 canonical_side: right    # mirror left hands into right hands (null: keep both sides)
-min_joints3d: 21         # hands need this many annotated 3D joints (1: fingertip-only eval sets)
+min_kp3d: 21         # hands need this many annotated 3D joints (1: fingertip-only eval sets)
 augment:
   hflip: 0.0
   scale: 0.1

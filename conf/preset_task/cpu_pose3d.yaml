@@ -6,7 +6,6 @@ data:
   input_size: 64
   batch_size: 32
   num_workers: 0
-  sigma: 1.0
   cache_images: true
 model:
   channels: 32
@@ -15,6 +14,8 @@ model:
   fc_hidden: 128
   dropout: 0.1
 task:
+  codec:
+    sigma: 1.0
   optimizer:
     lr: 2.0e-3
     milestones: [600]

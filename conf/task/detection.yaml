@@ -1,5 +1,9 @@
 _target_: handkit.tasks.detection.DetectionTask
 monitor: val/hand_ap       # checkpoint selection metric (maximised): side-agnostic AP@[.50:.95]
+codec:                     # training targets (handkit.codecs.centernet, handkit.codecs.heatmap)
+  radius_rule: original    # CenterNet's Gaussian radius as published | corrected
+  min_overlap: 0.7
+  body_sigma: 2.0          # body heatmap Gaussian, heatmap px
 loss:
   weights:                 # CenterNet's weights (SPEC §2); paper B's unit weights: task.loss.weights.lambda_size=1
     lambda_size: 0.1
@@ -7,9 +11,6 @@ loss:
     lambda_corner: 1.0
     lambda_body: 1.0
     lambda_bio: 1.0
-  radius_rule: original    # CenterNet's Gaussian radius as published | corrected
-  min_overlap: 0.7
-  body_sigma: 2.0          # body heatmap Gaussian, heatmap px
   bio_window: 2            # L_b soft-argmax window half-size, cells
 optimizer:                 # SPEC §7: batch 32, lr 1.25e-4, 140 epochs, x0.1 at 90 and 120
   lr: 1.25e-4

@@ -1,5 +1,7 @@
 _target_: handkit.tasks.pose3d.Pose3DTask
 monitor: val/auc_20_50     # checkpoint selection metric (maximised)
+codec:                     # training targets (handkit.codecs.heatmap)
+  sigma: 2.0               # hand-joint heatmap Gaussian, heatmap px (heatmaps are input_size / 4)
 loss:
   lambda_hm: 0.1
   lambda_pr: 1.0

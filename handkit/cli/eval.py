@@ -22,7 +22,9 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, run_record, setup_run
+from handkit.checkpoints import run_config_of
+from handkit.cli.common import build_trainer, run_record, setup_run
+from handkit.config import CONF_DIR, build, register_resolvers
 from handkit.metrics.record import split_stage_metrics, write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 
@@ -31,13 +33,6 @@ register_resolvers()
 #: LightningModule class -> the task name protocols declare (``conf/protocol/*.yaml`` ``task:``)
 TASK_OF_MODULE = {"Pose3DTask": "pose3d", "DetectionTask": "detection"}
 SPLIT_ROLES = ("train", "val", "test")
-
-
-def run_config_of(ckpt_path: Path) -> Path:
-    for folder in ckpt_path.resolve().parents:
-        if (folder / "config.yaml").is_file():
-            return folder / "config.yaml"
-    raise FileNotFoundError(f"{ckpt_path}: no config.yaml in any folder above the checkpoint")
 
 
 def _plain(v: Any) -> Any:
@@ -114,6 +109,7 @@ def evaluate(cfg: DictConfig) -> dict:
     summary = {"ckpt_path": str(ckpt.resolve()), "split": split, "dataset_split": dataset_split,
                "model": OmegaConf.to_container(run_cfg.model, resolve=True),
                "data": OmegaConf.to_container(run_cfg.data, resolve=True),
+               "codec": OmegaConf.to_container(run_cfg.task.codec, resolve=True),
                "loss": OmegaConf.to_container(run_cfg.task.get("loss", {}), resolve=True)}
     record = run_record(run_cfg, datamodule, task, split_stage_metrics(trainer.callback_metrics), summary)
     record["metrics"] = _renamed(record["metrics"], "test", split)

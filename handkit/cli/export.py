@@ -14,44 +14,12 @@ import argparse
 import sys
 from pathlib import Path
 
-import hydra
-import torch
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
-from omegaconf import OmegaConf
-from torch import nn
-
-from handkit.cli.common import CONF_DIR, register_resolvers
-from handkit.cli.eval import run_config_of
+from handkit.checkpoints import model_from_checkpoint, model_from_config
+from handkit.config import register_resolvers
 from handkit.export import export_onnx
 from handkit.outputs import OutputError, exit_cleanly_on_sigterm
 
 register_resolvers()
-
-MODEL_PREFIX = "model."  # DetectionTask keeps the network as ``self.model``
-
-
-def model_from_checkpoint(ckpt_path: Path) -> nn.Module:
-    """The network of a training run: built from the run's ``config.yaml``, ``model.*`` weights loaded."""
-    if not ckpt_path.is_file():
-        raise FileNotFoundError(f"{ckpt_path}: checkpoint not found")
-    run_cfg = OmegaConf.load(run_config_of(ckpt_path))
-    model = hydra.utils.instantiate(run_cfg.model, _convert_="all")
-    state = torch.load(ckpt_path, map_location="cpu", weights_only=True).get("state_dict", {})
-    weights = {k[len(MODEL_PREFIX):]: v for k, v in state.items() if k.startswith(MODEL_PREFIX)}
-    if not weights:
-        raise KeyError(f"{ckpt_path}: state_dict has no {MODEL_PREFIX!r} weights "
-                       "(not a handkit task checkpoint)")
-    model.load_state_dict(weights)
-    return model
-
-
-def model_from_config(overrides: list[str]) -> nn.Module:
-    """A randomly initialised network from ``conf/train.yaml`` composed with Hydra ``overrides``."""
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        cfg = compose(config_name="train", overrides=overrides)
-    return hydra.utils.instantiate(cfg.model, _convert_="all")
 
 
 def main(argv: list[str] | None = None) -> int:

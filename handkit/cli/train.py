@@ -12,7 +12,8 @@ import time
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from handkit.cli.common import CONF_DIR, build, build_trainer, register_resolvers, run_record, setup_run
+from handkit.cli.common import build_trainer, run_record, setup_run
+from handkit.config import CONF_DIR, build, register_resolvers
 from handkit.metrics.record import split_stage_metrics, write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 
@@ -42,6 +43,7 @@ def train(cfg: DictConfig) -> dict:
         "parameters": int(sum(p.numel() for p in task.parameters())),
         "model": OmegaConf.to_container(cfg.model, resolve=True),
         "data": OmegaConf.to_container(cfg.data, resolve=True),
+        "codec": OmegaConf.to_container(cfg.task.codec, resolve=True),
         "loss": OmegaConf.to_container(cfg.task.get("loss", {}), resolve=True),
     }
     record = run_record(cfg, datamodule, task, metrics, summary)

@@ -21,7 +21,6 @@ from torch.utils.data import DataLoader, Dataset
 
 from handkit.alignment import normalize_root_relative
 from handkit.checks import check_number
-from handkit.data.codecs import gaussian_heatmaps, to_heatmap_coords
 from handkit.data.schema import HandDataset, column_array, read_dataset
 from handkit.data.transforms import (
     AugmentConfig,
@@ -68,14 +67,16 @@ def ensure_dataset(root: str | Path, synth: dict[str, Any] | None) -> Path:
 
 
 class Pose3DDataset(Dataset):
-    """Hand crops with 2D heatmap and normalised 3D targets, one item per annotated hand.
+    """Hand crops with their 2D and normalised 3D joints, one item per annotated hand (the task
+    encodes the heatmap targets, :mod:`handkit.codecs.heatmap`).
 
-    Item keys: ``image`` (3, S, S) float32; ``heatmaps`` (21, S/stride, S/stride); ``joints3d``
-    (21, 3) root-relative / scale-bone units; ``joint_valid`` (21,) bool, joints with a usable 3D
-    target (annotated, and the hand's root and scale bone annotated); ``kp3d_valid`` (21,) bool,
-    annotated 3D joints (what metrics score); ``kp3d_mm`` (21, 3), NaN where not annotated;
-    ``root_mm`` (3,); ``scale_mm`` (); ``side`` index into skeleton.SIDES (after any flip).
-    Hands need at least ``min_joints3d`` annotated 3D joints (21 for training; 5 fingertips suffice
+    Item keys: ``image`` (3, S, S) float32; ``kp2d`` (21, 2) crop px after augmentation, NaN where
+    not annotated; ``kp2d_valid`` (21,) bool; ``kp3d_norm`` (21, 3) root-relative / scale-bone
+    units; ``kp3d_norm_valid`` (21,) bool, joints with a usable 3D target (annotated, and the
+    hand's root and scale bone annotated); ``kp3d`` (21, 3) mm, camera frame, NaN where not
+    annotated; ``kp3d_valid`` (21,) bool, annotated 3D joints (what metrics score); ``root_mm``
+    (3,); ``scale_mm`` (); ``side`` index into skeleton.SIDES (after any flip).
+    Hands need at least ``min_kp3d`` annotated 3D joints (21 for training; 5 fingertips suffice
     to evaluate on Dexter+Object / EgoDexter).
 
     ``canonical_side="right"`` mirrors every left hand (crop and 3D x) into a right hand before
@@ -87,15 +88,13 @@ class Pose3DDataset(Dataset):
         ds: HandDataset,
         split: str,
         input_size: int,
-        heatmap_stride: int,
-        sigma: float,
         crop_enlarge: float,
         root_joint: str,
         scale_bone: str,
         augment: AugmentConfig | None,
         cache_images: bool,
         canonical_side: str | None,
-        min_joints3d: int = NUM_HAND_JOINTS,
+        min_kp3d: int = NUM_HAND_JOINTS,
     ):
         self.ds = ds
         samples = ds.samples
@@ -104,11 +103,11 @@ class Pose3DDataset(Dataset):
         row_of = {sid: i for i, sid in enumerate(samples.column("sample_id").to_pylist())}
         kp3d_state = column_array(inst, "instances", "kp3d_state")
         sample_ids = inst.column("sample_id").to_pylist()
-        has3d = (kp3d_state > 0).sum(axis=1) >= min_joints3d
+        has3d = (kp3d_state > 0).sum(axis=1) >= min_kp3d
         keep = np.array([split_of.get(s) == split for s in sample_ids]) & has3d
         self.index = np.flatnonzero(keep)
         if len(self.index) == 0:
-            raise ValueError(f"{ds.root}: no hands with >= {min_joints3d} annotated 3D joints in split {split!r}")
+            raise ValueError(f"{ds.root}: no hands with >= {min_kp3d} annotated 3D joints in split {split!r}")
         self.sample_rows = np.array([row_of[sample_ids[i]] for i in self.index])
         self.kp2d = column_array(inst, "instances", "kp2d")[self.index]
         self.kp2d_state = column_array(inst, "instances", "kp2d_state")[self.index]
@@ -118,8 +117,6 @@ class Pose3DDataset(Dataset):
         self.sides = np.array([SIDES.index(s) for s in np.asarray(inst.column("hand_side").to_pylist())[self.index]])
         self.image_paths = samples.column("image_path").to_pylist()
         self.input_size = input_size
-        self.stride = heatmap_stride
-        self.sigma = sigma
         self.crop_enlarge = crop_enlarge
         self.root_joint = root_joint
         self.scale_bone = scale_bone
@@ -154,23 +151,22 @@ class Pose3DDataset(Dataset):
         root, bone = ROOT_JOINTS[self.root_joint], REFERENCE_BONES[self.scale_bone]
         kp3d_valid = self.kp3d_valid[i]
         if kp3d_valid[[root, *bone]].all():  # normalised targets need the root and the scale bone
-            joints3d, root_mm, scale_mm = normalize_root_relative(kp3d, root, bone)
-            joint_valid = kp3d_valid
+            kp3d_norm, root_mm, scale_mm = normalize_root_relative(kp3d, root, bone)
+            kp3d_norm_valid = kp3d_valid
         else:
-            joints3d, root_mm, scale_mm = np.zeros_like(kp3d), np.full(3, np.nan), np.full(1, np.nan)
-            joint_valid = np.zeros(NUM_HAND_JOINTS, bool)
-        joints3d = np.where(joint_valid[:, None], joints3d, 0.0)
-        hm_size = self.input_size // self.stride
-        hm_pts = to_heatmap_coords(out["keypoints"], self.stride)
-        valid2d = (self.kp2d_state[i] > 0) & np.isfinite(hm_pts).all(axis=1)
-        heatmaps = gaussian_heatmaps(np.nan_to_num(hm_pts), valid2d, (hm_size, hm_size), self.sigma)
+            kp3d_norm, root_mm, scale_mm = np.zeros_like(kp3d), np.full(3, np.nan), np.full(1, np.nan)
+            kp3d_norm_valid = np.zeros(NUM_HAND_JOINTS, bool)
+        kp3d_norm = np.where(kp3d_norm_valid[:, None], kp3d_norm, 0.0)
+        kp2d = np.asarray(out["keypoints"], np.float32)
+        kp2d_valid = (self.kp2d_state[i] > 0) & np.isfinite(kp2d).all(axis=1)
         return {
             "image": to_tensor_image(out["image"]),
-            "heatmaps": heatmaps,
-            "joints3d": joints3d.astype(np.float32),
-            "joint_valid": joint_valid,
+            "kp2d": np.where(kp2d_valid[:, None], kp2d, np.nan).astype(np.float32),
+            "kp2d_valid": kp2d_valid,
+            "kp3d_norm": kp3d_norm.astype(np.float32),
+            "kp3d_norm_valid": kp3d_norm_valid,
+            "kp3d": kp3d.astype(np.float32),
             "kp3d_valid": kp3d_valid,
-            "kp3d_mm": kp3d.astype(np.float32),
             "root_mm": root_mm.reshape(3).astype(np.float32),
             "scale_mm": np.float32(scale_mm.item()),
             "side": SIDES.index(side),
@@ -265,8 +261,6 @@ class Pose3DDataModule(SplitDataModule):
         batch_size: int = 8,
         num_workers: int = 0,
         input_size: int = 256,
-        heatmap_stride: int = 4,
-        sigma: float = 2.0,
         crop_enlarge: float = 1.3,
         root_joint: str = "middle_mcp",
         scale_bone: str = "middle_mcp_pip",
@@ -274,18 +268,15 @@ class Pose3DDataModule(SplitDataModule):
         splits: dict[str, str] | None = None,
         cache_images: bool = False,
         canonical_side: str | None = "right",
-        min_joints3d: int = NUM_HAND_JOINTS,
+        min_kp3d: int = NUM_HAND_JOINTS,
         synth: dict[str, Any] | None = None,
     ):
         check_number("data.input_size", input_size, 16, 4096, integer=True)
-        check_number("data.heatmap_stride", heatmap_stride, 1, input_size, integer=True)
-        check_number("data.sigma", sigma, 0.0, 100.0, lo_open=True)
         check_number("data.crop_enlarge", crop_enlarge, 0.0, 10.0, lo_open=True)
-        check_number("data.min_joints3d", min_joints3d, 1, NUM_HAND_JOINTS, integer=True)
+        check_number("data.min_kp3d", min_kp3d, 1, NUM_HAND_JOINTS, integer=True)
         super().__init__(root, batch_size, num_workers, augment, splits, synth, item_args={
-            "input_size": input_size, "heatmap_stride": heatmap_stride, "sigma": sigma,
-            "crop_enlarge": crop_enlarge, "root_joint": root_joint, "scale_bone": scale_bone,
-            "cache_images": cache_images, "canonical_side": canonical_side, "min_joints3d": min_joints3d,
+            "input_size": input_size, "crop_enlarge": crop_enlarge, "root_joint": root_joint, "scale_bone": scale_bone,
+            "cache_images": cache_images, "canonical_side": canonical_side, "min_kp3d": min_kp3d,
         })
 
     def mean_pose(self) -> np.ndarray:

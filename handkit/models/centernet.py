@@ -6,8 +6,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from handkit.data.codecs import decode_centernet
-from handkit.models import register_model
+from handkit.codecs.centernet import decode_centernet
+from handkit.models._registry import register_model
 from handkit.models.backbones import DLA34Features
 from handkit.models.heads import CENTER_BIAS_INIT, ConvHead
 from handkit.models.necks import DLANeck
@@ -68,5 +68,5 @@ class CenterNet(nn.Module):
         return self.detection_heads(self.features(images))
 
     def decode(self, outputs: dict[str, torch.Tensor], k: int = 100) -> dict[str, torch.Tensor]:
-        """Top-k detections: :func:`handkit.data.codecs.decode_centernet` of the outputs."""
+        """Top-k detections: :func:`handkit.codecs.centernet.decode_centernet` of the outputs."""
         return decode_centernet(outputs["center"], outputs["size"], outputs["offset"], self.stride, k)

@@ -6,9 +6,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from handkit.data.codecs import assign_handedness, fk_hand_points, from_heatmap_coords, soft_argmax_2d
-from handkit.models import register_model
+from handkit.codecs.heatmap import decode_heatmaps
+from handkit.models._registry import register_model
 from handkit.models.backbones import ResNetC5
+from handkit.models.body_fk import assign_handedness, fk_hand_points
 from handkit.models.centernet import CenterNet
 from handkit.models.heads import DeconvHeatmapHead
 from handkit.skeleton import NUM_BODY_KEYPOINTS
@@ -44,8 +45,8 @@ class DuHandLocNet(CenterNet):
     def __init__(
         self, num_classes: int = 1, width: float = 1.0, head_channels: int = 256, input_size: int = 512,
         weights: str | None = None, body_backbone: str = "resnet50", body_width: float = 1.0,
-        body_channels: int = 256, body_weights: str | None = None, fk_ratio: float = 0.3,
-        gate_px: float = 64.0, body_beta: float = 100.0,
+        body_channels: int = 256, body_weights: str | None = None, *, fk_ratio: float, gate_px: float,
+        body_beta: float,
     ):
         super().__init__(num_classes, width, head_channels, input_size, weights)
         self.body_net = SimpleBaselineBody(body_backbone, body_width, body_channels, NUM_BODY_KEYPOINTS, body_weights)
@@ -63,7 +64,7 @@ class DuHandLocNet(CenterNet):
         FK [left, right], and ``sides`` (B, K) long (0 left, 1 right, -1 unknown): the nearest FK
         point within ``gate_px``, else the class (2 classes) or unknown (1 class)."""
         dets = super().decode(outputs, k)
-        body_points = from_heatmap_coords(soft_argmax_2d(outputs["body"], self.body_beta), self.stride)
+        body_points = decode_heatmaps(outputs["body"], self.stride, self.body_beta)
         hand_points = fk_hand_points(body_points, self.fk_ratio)
         class_sides = dets["classes"] if self.num_classes == 2 else torch.full_like(dets["classes"], -1)
         sides = assign_handedness(dets["centers"], class_sides, hand_points, self.gate_px)

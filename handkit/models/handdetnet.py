@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from handkit.models import register_model
+from handkit.models._registry import register_model
 from handkit.models.centernet import CenterNet
 from handkit.models.heads import CENTER_BIAS_INIT, ConvHead
 

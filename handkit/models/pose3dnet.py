@@ -4,7 +4,7 @@
 ``cascade=True`` adds the cascade module (6 part subnetworks predicting their joints' heatmaps)
 and the part-wise pose regression module. Bone losses are a training choice (handkit.losses).
 
-Predicted ``joints3d`` are root-relative 3D coordinates divided by a reference bone length
+Predicted ``kp3d_norm`` are root-relative 3D coordinates divided by a reference bone length
 (root joint and bone are the task's config; the task builds the targets and denormalises).
 
 Flatten -> FC size: each regressor's feature map is average-pooled to ``fc_grid`` x ``fc_grid``
@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from handkit.models import register_model
+from handkit.models._registry import register_model
 from handkit.models.hourglass import Residual, StackedHourglass
 from handkit.skeleton import HAND_PARTS, NUM_HAND_JOINTS, PART_NAMES
 
@@ -60,10 +60,12 @@ class Pose3DNet(nn.Module):
 
     forward(images (B, 3, input_size, input_size) float) -> dict with
         ``heatmaps``: list of (B, 21, input_size/4, input_size/4), one per stack;
-        ``joints3d``: (B, 21, 3) normalised root-relative joints (cascade: the entire-hand output);
+        ``kp3d_norm``: (B, 21, 3) normalised root-relative joints (cascade: the entire-hand output);
         cascade only: ``part_heatmaps`` part -> (B, |s|, input_size/8, input_size/8) and
-        ``part_joints3d`` part -> (B, |s|, 3), parts as skeleton.HAND_PARTS.
+        ``part_kp3d_norm`` part -> (B, |s|, 3), parts as skeleton.HAND_PARTS.
     """
+
+    heatmap_stride = 4  # input px per heatmap px
 
     def __init__(
         self,
@@ -79,8 +81,8 @@ class Pose3DNet(nn.Module):
         fc_grid: int = 8,
     ):
         super().__init__()
-        heatmap_size = input_size // 4
-        if input_size % 4 or heatmap_size % (2**hourglass_depth) or heatmap_size < 2:
+        heatmap_size = input_size // self.heatmap_stride
+        if input_size % self.heatmap_stride or heatmap_size % (2**hourglass_depth) or heatmap_size < 2:
             raise ValueError(f"input_size/4 = {input_size / 4} must be divisible by 2**{hourglass_depth}")
         if num_joints != NUM_HAND_JOINTS and cascade:
             raise ValueError("the cascade parts are defined for the 21-joint hand")
@@ -118,7 +120,7 @@ class Pose3DNet(nn.Module):
         batch = images.shape[0]
         if not self.cascade:
             joints = self.regressor(self._flatten(self.trunk(x)))
-            return {"heatmaps": heatmaps, "joints3d": joints.view(batch, self.num_joints, 3)}
+            return {"heatmaps": heatmaps, "kp3d_norm": joints.view(batch, self.num_joints, 3)}
         part_heatmaps, part_joints, part_flat = {}, {}, []
         for p in PART_NAMES:
             f = self.parts[p](x)
@@ -129,7 +131,7 @@ class Pose3DNet(nn.Module):
         joints = self.hand_regressor(torch.cat(part_flat, dim=1)).view(batch, self.num_joints, 3)
         return {
             "heatmaps": heatmaps,
-            "joints3d": joints,
+            "kp3d_norm": joints,
             "part_heatmaps": part_heatmaps,
-            "part_joints3d": part_joints,
+            "part_kp3d_norm": part_joints,
         }

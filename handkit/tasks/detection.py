@@ -7,95 +7,83 @@ from pathlib import Path
 from typing import Any
 
 import cv2
-import lightning as L
 import numpy as np
 import torch
 from torch import nn
 
-from handkit.checks import check_loss_weights
-from handkit.data.codecs import body_heatmap_targets, encode_centernet_targets
+from handkit.checks import check_number
+from handkit.codecs.centernet import RADIUS_RULES, encode_centernet_targets
+from handkit.codecs.heatmap import encode_heatmaps
 from handkit.data.transforms import IMAGENET_MEAN, IMAGENET_STD, warp_boxes
 from handkit.losses import detection_total_loss
 from handkit.metrics.detection import DetectionEvaluator
-from handkit.tasks.optim import adam_multistep, check_optimizer
+from handkit.tasks.base import HandTask
 from handkit.viz import draw_detections, grid
 
 #: test images drawn into ``detections_test.png`` (the detections-with-sides figure)
 NUM_EXAMPLES = 8
 
 
-class DetectionTask(L.LightningModule):
+class DetectionTask(HandTask):
     """LightningModule for the CenterNet-family hand detectors.
 
     model: a detector with the :class:`handkit.models.centernet.CenterNet` contract (``stride``,
     ``num_classes``, ``forward`` -> ``center``/``size``/``offset`` [+ ``corners``, ``body``],
-    ``decode``). loss: ``weights`` (:data:`handkit.losses.DETECTION_LOSS_WEIGHTS` keys),
-    ``radius_rule`` (CenterNet's ``original`` Gaussian radius or the ``corrected`` one),
-    ``min_overlap``, ``body_sigma`` (body heatmap Gaussian, heatmap px), ``bio_window``.
-    optimizer: ``lr``, ``weight_decay``, ``milestones``, ``gamma``, ``interval``.
-    metric: ``protocol`` (``coco`` | ``oxford``: GT hands <= ``small_hand_area`` px² ignored),
-    ``top_k`` detections per image, ``figure_score`` (score threshold of the test figure
-    ``detections_test.png`` written into the run folder).
+    ``decode``). codec: ``radius_rule`` (CenterNet's ``original`` Gaussian radius or the
+    ``corrected`` one), ``min_overlap``, ``body_sigma`` (body heatmap Gaussian, heatmap px).
+    loss: ``weights`` (:data:`handkit.losses.DETECTION_LOSS_WEIGHTS` keys), ``bio_window``.
+    optimizer: see :class:`HandTask`. metric: ``protocol`` (``coco`` | ``oxford``: GT hands <=
+    ``small_hand_area`` px² ignored), ``top_k`` detections per image, ``figure_score`` (score
+    threshold of the test figure ``detections_test.png`` written into the run folder).
     """
 
     def __init__(
         self,
         model: nn.Module,
+        codec: dict[str, Any],
         loss: dict[str, Any],
         optimizer: dict[str, Any],
         metric: dict[str, Any],
-        monitor: str = "val/hand_ap",
+        monitor: str,
     ):
-        super().__init__()
-        self.save_hyperparameters(ignore=["model"])
-        self.model = model
-        self.monitor = monitor
-        self.loss_args = dict(loss)
-        self.optim_args = dict(optimizer)
-        check_optimizer(self.optim_args)
-        check_loss_weights("task.loss", self.loss_args)
-        self.metric_args = dict(metric)
+        super().__init__(model, codec, loss, optimizer, metric, monitor)
+        if self.codec_args["radius_rule"] not in RADIUS_RULES:
+            raise ValueError(f"task.codec.radius_rule must be one of {RADIUS_RULES}, got {self.codec_args['radius_rule']!r}")
+        check_number("task.codec.min_overlap", self.codec_args["min_overlap"], 0.0, 1.0, lo_open=True)
+        check_number("task.codec.body_sigma", self.codec_args["body_sigma"], 0.0, 100.0, lo_open=True)
         self._evaluators: dict[str, DetectionEvaluator] = {}
         self._examples: list[np.ndarray] = []
         self.speed: dict[str, float] = {}  # filled after testing (measure_fps)
-        self.assigns_sides = False  # set by detect(): the detector gives each hand a side
+        self.assigns_sides = False  # set by decode(): the detector gives each hand a side
         self._input_shape: tuple[int, ...] = (1, 3, 512, 512)
-
-    def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
-        return self.model(images)
 
     # ----------------------------------------------------------------- training
     def targets(self, batch: dict[str, torch.Tensor], out_hw: tuple[int, int]) -> dict[str, torch.Tensor]:
-        """Training targets of a batch at the model's output resolution."""
+        """Training targets of a batch at the model's output resolution (:mod:`handkit.codecs`)."""
         labels = batch["labels"]
         # two-class setup: hands of unknown side have label -1 and no class target
         targets = encode_centernet_targets(
             batch["boxes"], labels.clamp(min=0), batch["valid"] & (labels >= 0), self.model.num_classes, out_hw,
-            self.model.stride, self.loss_args.get("radius_rule", "original"), self.loss_args.get("min_overlap", 0.7),
+            self.model.stride, self.codec_args["radius_rule"], self.codec_args["min_overlap"],
         )
         targets.update(labels=labels.clamp(min=0), sides=batch["sides"])
-        targets["body_heatmaps"] = body_heatmap_targets(
-            batch["body_kp"], batch["body_vis"], out_hw, self.model.stride, self.loss_args.get("body_sigma", 2.0)
+        targets["body_heatmaps"] = encode_heatmaps(
+            batch["body_kp"], batch["body_vis"], out_hw, self.model.stride, self.codec_args["body_sigma"]
         )
         targets["body_visible"] = batch["body_vis"]
         return targets
 
-    def _loss(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    def losses(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         out = self.model(batch["image"])
         targets = self.targets(batch, tuple(out["center"].shape[-2:]))
-        total, terms = detection_total_loss(
-            {k: v.float() for k, v in out.items()}, targets, self.loss_args.get("weights"), self.model.stride,
-            getattr(self.model, "fk_ratio", 0.3), self.loss_args.get("bio_window", 2),
-            getattr(self.model, "body_beta", 100.0),
+        body = None
+        if "body" in out:  # DuHandLocNet: L_b uses the model's FK ratio and body soft-argmax
+            body = {"fk_ratio": self.model.fk_ratio, "window": self.loss_args["bio_window"],
+                    "body_beta": self.model.body_beta}
+        terms = detection_total_loss(
+            {k: v.float() for k, v in out.items()}, targets, self.loss_args["weights"], self.model.stride, body
         )
-        return out, {"loss": total, **terms}
-
-    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        _, terms = self._loss(batch)
-        n = len(batch["image"])
-        self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "loss"}, batch_size=n)
-        self.log("train/loss", terms["loss"], prog_bar=True, batch_size=n)
-        return terms["loss"]
+        return out, terms
 
     # ----------------------------------------------------------------- evaluation
     @torch.no_grad()
@@ -107,7 +95,7 @@ class DetectionTask(L.LightningModule):
     def decode(self, out: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Top-k detections of the network outputs ``out``, in input px. ``sides`` (B, K):
         DuHandLocNet's body-assigned side, else the class for a two-class model, else -1."""
-        dets = self.model.decode({k: v.float() for k, v in out.items()}, self.metric_args.get("top_k", 100))
+        dets = self.model.decode({k: v.float() for k, v in out.items()}, self.metric_args["top_k"])
         self.assigns_sides = "sides" in dets or self.model.num_classes == 2
         if "sides" not in dets:
             dets["sides"] = dets["classes"] if self.model.num_classes == 2 else torch.full_like(dets["classes"], -1)
@@ -115,13 +103,11 @@ class DetectionTask(L.LightningModule):
 
     def _evaluator(self, stage: str) -> DetectionEvaluator:
         if stage not in self._evaluators:
-            self._evaluators[stage] = DetectionEvaluator(
-                self.metric_args.get("protocol", "coco"), self.metric_args.get("small_hand_area", 1500.0)
-            )
+            self._evaluators[stage] = DetectionEvaluator(self.metric_args["protocol"], self.metric_args["small_hand_area"])
         return self._evaluators[stage]
 
-    def _eval_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
-        out, terms = self._loss(batch)
+    def evaluation_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
+        out, terms = self.losses(batch)
         self.log(f"{stage}/loss", terms["loss"], batch_size=len(batch["image"]), prog_bar=stage == "val")
         dets = {k: v.cpu().numpy() for k, v in self.decode(out).items()}
         valid, affine = batch["valid"].cpu().numpy(), batch["affine"].double().cpu().numpy()
@@ -142,15 +128,9 @@ class DetectionTask(L.LightningModule):
         for b in range(len(rgb)):
             hand_points = dets["hand_points"][b] if "hand_points" in dets else None
             self._examples.append(draw_detections(rgb[b], dets["boxes"][b], dets["scores"][b], dets["sides"][b],
-                                                  self.metric_args.get("figure_score", 0.3), hand_points))
+                                                  self.metric_args["figure_score"], hand_points))
 
-    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        self._eval_step("val", batch)
-
-    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        self._eval_step("test", batch)
-
-    def _finish(self, stage: str) -> None:
+    def finish_evaluation(self, stage: str) -> None:
         ev = self._evaluators.pop(stage, None)
         if ev is None:
             return
@@ -159,11 +139,8 @@ class DetectionTask(L.LightningModule):
             m = {k: v for k, v in m.items() if not k.startswith(("left_", "right_"))}
         self.log_dict({f"{stage}/{k}": float(v) for k, v in m.items() if isinstance(v, (int, float)) and np.isfinite(v)})
 
-    def on_validation_epoch_end(self) -> None:
-        self._finish("val")
-
     def on_test_epoch_end(self) -> None:
-        self._finish("test")
+        super().on_test_epoch_end()
         if self._examples and self.trainer.is_global_zero:
             out = Path(self.trainer.default_root_dir) / "detections_test.png"
             cv2.imwrite(str(out), grid(self._examples, cols=4))
@@ -189,5 +166,3 @@ class DetectionTask(L.LightningModule):
         median = float(np.median(times))
         return {"fps_batch1": 1.0 / median, "ms_batch1": 1000.0 * median, "threads": float(torch.get_num_threads()),
                 "input_size": float(shape[-1])}
-    def configure_optimizers(self) -> dict[str, Any]:
-        return adam_multistep(self.parameters(), self.optim_args)

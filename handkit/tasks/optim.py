@@ -13,17 +13,17 @@ from handkit.checks import check_number
 def check_optimizer(optim: dict[str, Any]) -> None:
     """ValueError naming the ``task.optimizer`` key that is out of range."""
     check_number("task.optimizer.lr", optim["lr"], 0.0, 10.0, lo_open=True)
-    check_number("task.optimizer.weight_decay", optim.get("weight_decay", 0.0), 0.0)
+    check_number("task.optimizer.weight_decay", optim["weight_decay"], 0.0)
     check_number("task.optimizer.gamma", optim["gamma"], 0.0, 1.0, lo_open=True)
     for m in optim["milestones"]:
         check_number("task.optimizer.milestones[]", m, 0, integer=True)
-    if optim.get("interval", "epoch") not in ("epoch", "step"):
-        raise ValueError(f"task.optimizer.interval must be 'epoch' or 'step', got {optim.get('interval')!r}")
+    if optim["interval"] not in ("epoch", "step"):
+        raise ValueError(f"task.optimizer.interval must be 'epoch' or 'step', got {optim['interval']!r}")
 
 
 def adam_multistep(parameters: Iterable[torch.nn.Parameter], optim: dict[str, Any]) -> dict[str, Any]:
     """Lightning ``configure_optimizers`` dict: Adam (``lr``, ``weight_decay``) and a MultiStepLR
     dropping by ``gamma`` at ``milestones``, counted in ``interval`` units (``epoch`` or ``step``)."""
-    opt = torch.optim.Adam(parameters, lr=optim["lr"], weight_decay=optim.get("weight_decay", 0.0))
+    opt = torch.optim.Adam(parameters, lr=optim["lr"], weight_decay=optim["weight_decay"])
     sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(optim["milestones"]), gamma=optim["gamma"])
-    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": optim.get("interval", "epoch")}}
+    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": optim["interval"]}}

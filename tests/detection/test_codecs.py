@@ -7,18 +7,16 @@ import math
 import pytest
 import torch
 
-from handkit.data.codecs import (
-    assign_handedness,
-    body_heatmap_targets,
-    decode_centernet,
-    encode_centernet_targets,
-    fk_hand_points,
+from handkit.codecs.centernet import decode_centernet, encode_centernet_targets, gaussian_radius
+from handkit.codecs.heatmap import (
+    decode_heatmaps,
+    encode_heatmaps,
     from_heatmap_coords,
-    gaussian_radius,
     soft_argmax_2d,
     to_heatmap_coords,
     windowed_soft_argmax,
 )
+from handkit.models.body_fk import assign_handedness, fk_hand_points
 
 
 def test_gaussian_radius_original_rule_hand_value():
@@ -144,14 +142,24 @@ def test_encode_decode_round_trip_recovers_boxes():
         assert d["classes"][b, :n][d["boxes"][b, :n, 0].argsort()].tolist() == gt_classes.tolist()
 
 
-def test_body_heatmap_targets_peak_and_invisible():
+def test_encode_heatmaps_peak_and_invisible():
     kp = torch.tensor([[[9.5, 5.5], [float("nan"), 0.0]]])
-    hm = body_heatmap_targets(kp, torch.tensor([[True, False]]), (8, 8), 4, sigma=1.0)
+    hm = encode_heatmaps(kp, torch.tensor([[True, False]]), (8, 8), 4, sigma=1.0)
     # (9.5 + 0.5) / 4 - 0.5 = 2, (5.5 + 0.5) / 4 - 0.5 = 1
     assert hm[0, 0, 1, 2] == 1.0
     assert hm[0, 0, 1, 3] == pytest.approx(math.exp(-0.5))
     assert torch.all(hm[0, 1] == 0)
     assert torch.allclose(from_heatmap_coords(to_heatmap_coords(kp[0, :1], 4), 4), kp[0, :1])
+
+
+def test_decode_heatmaps_inverts_encode_heatmaps():
+    # keypoints on heatmap cells (3, 5) and (10, 7): input px (3 + 0.5) * 4 - 0.5 = 13.5, ...
+    kp = torch.tensor([[[13.5, 21.5], [41.5, 29.5]]])
+    hm = encode_heatmaps(kp, torch.ones(1, 2, dtype=torch.bool), (16, 16), 4, sigma=1.0)
+    # a sharp softmax of a symmetric Gaussian away from the border is centred on it (a soft one, beta ~1,
+    # is pulled to the map centre by the flat background: DuHandLocNet uses beta = 100)
+    for beta in (50.0, 100.0):
+        assert torch.allclose(decode_heatmaps(hm, 4, beta=beta), kp, atol=1e-3)
 
 
 def test_soft_argmax_sharp_and_windowed():

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from handkit.data.codecs import encode_centernet_targets
+from handkit.codecs.centernet import encode_centernet_targets
 from handkit.losses import (
     DETECTION_LOSS_WEIGHTS,
     biological_constraint_loss,
@@ -77,14 +77,14 @@ def test_biological_constraint_loss_hand_value():
     index = torch.tensor([[9 * 16 + 3, 0]])
     loss = biological_constraint_loss(
         center, body, index, torch.zeros(1, 2, dtype=torch.long), torch.tensor([[0, 1]]),
-        torch.tensor([[True, False]]), stride, fk_ratio=0.5, window=1,
+        torch.tensor([[True, False]]), stride, fk_ratio=0.5, window=1, body_beta=100.0,
     )
     expected = math.hypot(14 - 9.5, 38 - 33.5) / (4 * math.hypot(16, 16))
     assert float(loss) == pytest.approx(expected, rel=1e-4)
     # a hand of unknown side is not counted
     none = biological_constraint_loss(
         center, body, index, torch.zeros(1, 2, dtype=torch.long), torch.tensor([[-1, 1]]),
-        torch.tensor([[True, False]]), stride, fk_ratio=0.5, window=1,
+        torch.tensor([[True, False]]), stride, fk_ratio=0.5, window=1, body_beta=100.0,
     )
     assert float(none) == 0.0
 
@@ -96,11 +96,14 @@ def test_biological_constraint_loss_gradients_reach_both_heatmaps():
     index = torch.tensor([[10, 40], [20, 0]])
     loss = biological_constraint_loss(
         center, body, index, torch.tensor([[0, 1], [1, 0]]), torch.tensor([[0, 1], [1, 0]]),
-        torch.tensor([[True, True], [True, False]]), 4, body_beta=1.0,
+        torch.tensor([[True, True], [True, False]]), 4, fk_ratio=0.3, window=2, body_beta=1.0,
     )
     loss.backward()
     assert center.grad.abs().sum() > 0 and body.grad.abs().sum() > 0
     assert torch.all(center.grad[1, 0] == 0)  # the masked hand's channel gets nothing
+
+
+BODY = {"fk_ratio": 0.3, "window": 2, "body_beta": 100.0}
 
 
 def test_detection_total_loss_sums_present_terms():
@@ -108,7 +111,8 @@ def test_detection_total_loss_sums_present_terms():
     boxes = torch.tensor([[[4.0, 4.0, 20.0, 24.0]]])
     t = encode_centernet_targets(boxes, torch.zeros(1, 1, dtype=torch.long), torch.ones(1, 1, dtype=torch.bool), 1, (8, 8), 4)
     out = {k: torch.randn(1, c, 8, 8) for k, c in (("center", 1), ("size", 2), ("offset", 2))}
-    total, terms = detection_total_loss(out, t)
+    terms = detection_total_loss(out, t)
+    total = terms.pop("loss")
     assert set(terms) == {"loss_center", "loss_size", "loss_offset"}
     assert float(total) == pytest.approx(float(terms["loss_center"] + 0.1 * terms["loss_size"] + terms["loss_offset"]))
     out["corners"] = torch.randn(1, 4, 8, 8)
@@ -116,7 +120,10 @@ def test_detection_total_loss_sums_present_terms():
     t.update(body_heatmaps=torch.zeros(1, 10, 8, 8), body_visible=torch.ones(1, 10, dtype=torch.bool),
              labels=torch.zeros(1, 1, dtype=torch.long), sides=torch.ones(1, 1, dtype=torch.long))
     weights = {"lambda_size": 1.0, "lambda_corner": 2.0, "lambda_bio": 3.0}
-    total, terms = detection_total_loss(out, t, weights)
+    with pytest.raises(ValueError, match="body settings"):
+        detection_total_loss(out, t, weights)
+    terms = detection_total_loss(out, t, weights, body=BODY)
+    total = terms.pop("loss")
     assert set(terms) == {"loss_center", "loss_size", "loss_offset", "loss_corner", "loss_body", "loss_bio"}
     lam = {**DETECTION_LOSS_WEIGHTS, **weights}
     expected = (terms["loss_center"] + terms["loss_size"] + terms["loss_offset"] + 2 * terms["loss_corner"]

@@ -11,14 +11,17 @@ import pytest
 import torch
 from torch import nn
 
-from handkit.data.codecs import body_heatmap_targets, decode_centernet, encode_centernet_targets
+from handkit.codecs.centernet import decode_centernet, encode_centernet_targets
+from handkit.codecs.heatmap import encode_heatmaps
 from handkit.losses import detection_total_loss
 from handkit.models import create_model, list_models
 from handkit.models.backbones import DLA34_CHANNELS, RESNET_CHANNELS, DLA34Features, ResNetC5, scaled_channels
 
 DETECTORS = ("centernet", "handdetnet", "duhandlocnet")
 TINY = {"width": 0.25, "head_channels": 16, "input_size": 64}
-TINY_BODY = {"body_backbone": "resnet18", "body_width": 0.25, "body_channels": 16}
+#: the FK and handedness settings have no code defaults (conf/model/duhandlocnet.yaml holds them)
+TINY_BODY = {"body_backbone": "resnet18", "body_width": 0.25, "body_channels": 16,
+             "fk_ratio": 0.3, "gate_px": 64.0, "body_beta": 100.0}
 
 
 def tiny(name: str, **kwargs) -> nn.Module:
@@ -164,10 +167,17 @@ def synthetic_batch(num_classes: int) -> tuple[torch.Tensor, dict[str, torch.Ten
         body[:, wrist] = (centers[:, side] + 0.3 * elbow_px) / 1.3
     visible = torch.ones(4, 10, dtype=torch.bool)
     targets.update(
-        body_heatmaps=body_heatmap_targets(body, visible, (16, 16), 4, sigma=1.0), body_visible=visible,
+        body_heatmaps=encode_heatmaps(body, visible, (16, 16), 4, sigma=1.0), body_visible=visible,
         labels=labels, sides=sides,
     )
     return images, targets
+
+
+def body_settings(model: nn.Module) -> dict[str, float] | None:
+    """detection_total_loss's body settings of a DuHandLocNet (None for the other detectors)."""
+    if not hasattr(model, "body_net"):
+        return None
+    return {"fk_ratio": model.fk_ratio, "window": 2, "body_beta": model.body_beta}
 
 
 @pytest.mark.parametrize("name,num_classes", [("centernet", 1), ("handdetnet", 1), ("duhandlocnet", 2)])
@@ -177,7 +187,8 @@ def test_training_steps_reduce_total_loss(name, num_classes):
     opt = torch.optim.Adam(model.parameters(), lr=2e-3)
     losses = []
     for _ in range(25):
-        total, terms = detection_total_loss(model(images), targets)
+        terms = detection_total_loss(model(images), targets, body=body_settings(model))
+        total = terms["loss"]
         opt.zero_grad()
         total.backward()
         opt.step()
@@ -195,7 +206,7 @@ def test_training_steps_reduce_total_loss(name, num_classes):
 def test_bio_loss_reaches_center_and_body_heads():
     images, targets = synthetic_batch(2)
     model = tiny("duhandlocnet", num_classes=2)
-    _, terms = detection_total_loss(model(images), targets)
+    terms = detection_total_loss(model(images), targets, body=body_settings(model))
     terms["loss_bio"].backward()
     assert model.center_head[-1].weight.grad.abs().sum() > 0
     assert model.body_net.head.final.weight.grad.abs().sum() > 0
@@ -205,7 +216,7 @@ def test_bio_loss_reaches_center_and_body_heads():
 def test_paper_preset_builds():
     features = DLA34Features(width=1.0)
     assert features.channels == (64, 128, 256, 512)
-    model = create_model("duhandlocnet", num_classes=2, input_size=512)
+    model = create_model("duhandlocnet", num_classes=2, input_size=512, fk_ratio=0.3, gate_px=64.0, body_beta=100.0)
     assert model.neck.out_channels == 64 and model.body_net.backbone.channels == 2048
     assert model.center_head[0].out_channels == 256 and model.body_net.head.final.in_channels == 256
 

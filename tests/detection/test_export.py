@@ -21,7 +21,9 @@ from handkit.outputs import LEDGER, OutputError
 
 DETECTORS = {"centernet": 1, "handdetnet": 1, "duhandlocnet": 2}  # name -> num_classes tested
 TINY = {"width": 0.25, "head_channels": 16, "input_size": 64}
-TINY_BODY = {"body_backbone": "resnet18", "body_width": 0.25, "body_channels": 16}
+#: the FK and handedness settings have no code defaults (conf/model/duhandlocnet.yaml holds them)
+TINY_BODY = {"body_backbone": "resnet18", "body_width": 0.25, "body_channels": 16,
+             "fk_ratio": 0.3, "gate_px": 64.0, "body_beta": 100.0}
 K = 10
 
 

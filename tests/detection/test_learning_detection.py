@@ -5,7 +5,8 @@ import hydra
 import pandas as pd
 import pytest
 
-from handkit.cli.common import build, setup_run
+from handkit.cli.common import setup_run
+from handkit.config import build
 from handkit.cli.train import train
 from handkit.metrics.record import split_stage_metrics
 from tests.conftest import compose_config

@@ -10,11 +10,11 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
-from handkit.cli.common import CONF_DIR
+from handkit.config import CONF_DIR
 from handkit.hand.gestures import GESTURES
 from handkit.hand.joint_geometry import finger_bend_angles, palm_frame
 from handkit.hand.kinematics import forward_kinematics
-from handkit.pipeline.records import record_from_joints
+from handkit.pipeline.records import record_from_kp3d
 from handkit.rotations import quat_angle, quat_multiply, quat_to_rotmat
 from handkit.teleop.mapping import (
     CAMERA_TO_ROBOT,
@@ -40,7 +40,7 @@ def hand(side="right", offset_mm=(0.0, 0.0, 0.0), rot=None, gesture="5", score=1
     posed = (
         local @ (rot @ HUMAN_START_FRAME @ palm_frame(local, side).T).T + WRIST[side] + np.asarray(offset_mm)
     )
-    return record_from_joints(0, 0.0, side, posed, score=score, gesture=label)
+    return record_from_kp3d(0, 0.0, side, posed, score=score, gesture=label)
 
 
 def rot_about(axis, deg):
@@ -123,17 +123,17 @@ def degenerate_hands():
     """A hand with all joints at one point, and one whose wrist, index MCP and little MCP lie on a
     line (the little MCP moved onto the wrist -> index MCP ray), each with a finite record quat."""
     good = hand()
-    point = dataclasses.replace(good, joints=np.zeros((21, 3)))
-    j = good.joints.copy()
+    point = dataclasses.replace(good, kp3d_rel=np.zeros((21, 3)))
+    j = good.kp3d_rel.copy()
     j[17] = 0.8 * j[5]
-    return {"one point": point, "collinear palm": dataclasses.replace(good, joints=j)}
+    return {"one point": point, "collinear palm": dataclasses.replace(good, kp3d_rel=j)}
 
 
 @pytest.mark.parametrize("kind", ["one point", "collinear palm"])
 @pytest.mark.parametrize("mode", ["angles", "semantic"])
 def test_degenerate_hand_holds_the_arm_and_is_counted(kind, mode):
     bad = degenerate_hands()[kind]
-    assert bad.is_finite and hand_is_degenerate(bad.joints) and not hand_is_degenerate(hand().joints)
+    assert bad.is_finite and hand_is_degenerate(bad.kp3d_rel) and not hand_is_degenerate(hand().kp3d_rel)
     m = TeleopMapper(MappingConfig(arms=("right",), mode=mode))
     m.step([hand(label="5")])
     last = m.step([hand(offset_mm=(5.0, 5.0, 5.0), label="5")])["right"]
@@ -169,7 +169,7 @@ def test_finger_commands_are_gained_and_clipped():
     cfg = MappingConfig(arms=("right",), kg=(1.0, 1.0, 1.0, 2.0, 1.0, 1.0))
     rec = hand(gesture="C")
     out = TeleopMapper(cfg).step([rec])["right"]
-    raw = np.array(cfg.kg) * (finger_bend_angles(rec.joints) - np.array(cfg.finger_open))
+    raw = np.array(cfg.kg) * (finger_bend_angles(rec.kp3d_rel) - np.array(cfg.finger_open))
     np.testing.assert_allclose(out.hand, np.clip(raw, 0, INSPIRE_UPPER), atol=1e-12)
     assert out.hand[3] > out.hand[2] > 0.4  # middle doubled
     m = TeleopMapper(dataclasses.replace(cfg, kg=10.0))

@@ -1,49 +1,15 @@
-"""Target encoders and decoders: keypoint Gaussian heatmaps, CenterNet targets and peak decoding,
-soft-argmax, the body FK hand points and handedness assignment.
+"""CenterNet target codec (SPEC §2): centre / corner Gaussian heatmaps, box sizes and sub-cell
+offsets (encode), and 3x3 max-pool peak decoding with top-K (decode).
 
-Pixel convention: 0-based, pixel centres at integer coordinates. A keypoint at input pixel ``u``
-lands at heatmap pixel ``(u + 0.5) / stride - 0.5``. CenterNet box targets follow CenterNet's own
-convention instead (SPEC §2): a box point ``p`` lies at ``p / S`` output cells, in cell
-``floor(p / S)``; :func:`decode_centernet` inverts exactly that.
+CenterNet's own convention (not the keypoint heatmaps'): a box point ``p`` lies at ``p / S`` output
+cells, in cell ``floor(p / S)``; :func:`decode_centernet` inverts exactly that.
 """
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
-from handkit.skeleton import BODY_ARM_CHAINS, hand_point_from_arm
-
-
-def to_heatmap_coords(uv: np.ndarray, stride: float) -> np.ndarray:
-    """(..., 2) input px -> heatmap px for an output ``stride`` times smaller."""
-    return (uv + 0.5) / stride - 0.5
-
-
-def gaussian_heatmaps(points: np.ndarray, valid: np.ndarray, size: tuple[int, int], sigma: float) -> np.ndarray:
-    """Unnormalised Gaussians (peak 1) at ``points``.
-
-    points: (J, 2) heatmap px (x, y); valid: (J,) bool; size: (h, w). Returns (J, h, w) float32, zero
-    for invalid joints.
-    """
-    h, w = size
-    xs = np.arange(w, dtype=np.float32)
-    ys = np.arange(h, dtype=np.float32)
-    pts = np.asarray(points, np.float32)
-    gx = np.exp(-((xs[None, :] - pts[:, :1]) ** 2) / (2 * sigma**2))  # (J, w)
-    gy = np.exp(-((ys[None, :] - pts[:, 1:2]) ** 2) / (2 * sigma**2))  # (J, h)
-    maps = gy[:, :, None] * gx[:, None, :]
-    maps[~np.asarray(valid, bool)] = 0.0
-    return maps.astype(np.float32)
-
-
-def from_heatmap_coords(xy, stride: float):
-    """(..., 2) heatmap px -> input px; inverse of :func:`to_heatmap_coords` (numpy or torch)."""
-    return (xy + 0.5) * stride - 0.5
-
-
-# --------------------------------------------------------------------------- CenterNet (SPEC §2)
 RADIUS_RULES = ("original", "corrected")
 
 
@@ -166,23 +132,6 @@ def encode_centernet_targets(
     }
 
 
-def body_heatmap_targets(
-    keypoints: torch.Tensor, visible: torch.Tensor, out_hw: tuple[int, int], stride: float, sigma: float
-) -> torch.Tensor:
-    """SimpleBaseline body targets: keypoints (B, k, 2) input px, visible (B, k) bool ->
-    (B, k, h, w) float32 Gaussians of peak 1 (``sigma`` heatmap px) at :func:`to_heatmap_coords`,
-    zero for invisible keypoints (whose coordinates may be NaN)."""
-    if keypoints.ndim != 3 or keypoints.shape[-1] != 2 or visible.shape != keypoints.shape[:2]:
-        raise ValueError(f"body_heatmap_targets: keypoints must be (B, k, 2) and visible (B, k), got "
-                         f"{tuple(keypoints.shape)} and {tuple(visible.shape)}")
-    h, w = out_hw
-    vis = visible.bool() & torch.isfinite(keypoints).all(-1)
-    pts = to_heatmap_coords(torch.where(vis[..., None], keypoints.float(), 0.0), stride)
-    gx = torch.exp(-((torch.arange(w, device=pts.device) - pts[..., :1]) ** 2) / (2 * sigma**2))
-    gy = torch.exp(-((torch.arange(h, device=pts.device) - pts[..., 1:]) ** 2) / (2 * sigma**2))
-    return gy[..., :, None] * gx[..., None, :] * vis[..., None, None]
-
-
 def decode_centernet(
     center: torch.Tensor, size: torch.Tensor, offset: torch.Tensor, stride: int, k: int = 100,
     from_logits: bool = True,
@@ -208,57 +157,3 @@ def decode_centernet(
     centers = torch.stack([x, y], dim=-1).to(off.dtype) + off
     boxes = torch.cat([centers - wh / 2, centers + wh / 2], dim=-1) * stride
     return {"boxes": boxes, "scores": scores, "classes": classes, "centers": centers * stride}
-
-
-def soft_argmax_2d(heatmaps: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
-    """Differentiable argmax: (..., h, w) -> (..., 2) expected (x, y) heatmap px under
-    ``softmax(beta * heatmap)`` over all pixels."""
-    h, w = heatmaps.shape[-2:]
-    prob = torch.softmax(beta * heatmaps.flatten(-2), dim=-1).unflatten(-1, (h, w))
-    xs = torch.arange(w, dtype=prob.dtype, device=prob.device)
-    ys = torch.arange(h, dtype=prob.dtype, device=prob.device)
-    return torch.stack([(prob.sum(-2) * xs).sum(-1), (prob.sum(-1) * ys).sum(-1)], dim=-1)
-
-
-def windowed_soft_argmax(
-    heatmaps: torch.Tensor, cells: torch.Tensor, channels: torch.Tensor, radius: int, beta: float = 1.0
-) -> torch.Tensor:
-    """Soft-argmax restricted to the (2r+1)^2 window around given cells (for L_b, SPEC §2).
-
-    heatmaps (B, C, h, w); cells (B, M, 2) long (x, y); channels (B, M) long. Window pixels
-    outside the map are excluded. Returns (B, M, 2) expected (x, y) heatmap px under
-    ``softmax(beta * heatmap)`` over the window.
-    """
-    h, w = heatmaps.shape[-2:]
-    d = torch.arange(-radius, radius + 1, device=cells.device)
-    dy, dx = torch.meshgrid(d, d, indexing="ij")
-    px = cells[..., :1] + dx.flatten()  # (B, M, W)
-    py = cells[..., 1:] + dy.flatten()
-    inside = (px >= 0) & (px < w) & (py >= 0) & (py < h)
-    flat = channels[..., None] * (h * w) + py.clamp(0, h - 1) * w + px.clamp(0, w - 1)
-    values = heatmaps.flatten(1).gather(1, flat.flatten(1)).view_as(flat)
-    prob = torch.softmax((beta * values).masked_fill(~inside, float("-inf")), dim=-1)
-    return torch.stack([(prob * px).sum(-1), (prob * py).sum(-1)], dim=-1)
-
-
-def fk_hand_points(body_points: torch.Tensor, ratio: float) -> torch.Tensor:
-    """Body FK hand points (SPEC §2): body_points (B, 10, 2) -> (B, 2, 2) [left, right] with
-    ``P_hand = P_wrist + r (P_wrist - P_elbow)`` per side (skeleton.BODY_ARM_CHAINS)."""
-    wrists = body_points[:, [BODY_ARM_CHAINS[s][0] for s in ("left", "right")]]
-    elbows = body_points[:, [BODY_ARM_CHAINS[s][1] for s in ("left", "right")]]
-    return hand_point_from_arm(wrists, elbows, ratio)
-
-
-def assign_handedness(
-    centers: torch.Tensor, class_sides: torch.Tensor, fk_points: torch.Tensor, gate_px: float
-) -> torch.Tensor:
-    """Handedness of detections (SPEC §2): side = argmin_s ||c - P_s|| when that distance is under
-    ``gate_px``, else the class head's side.
-
-    centers (B, K, 2) px; class_sides (B, K) long (0 left, 1 right, -1 unknown); fk_points
-    (B, 2, 2) px [left, right] (non-finite = missing). Returns (B, K) long.
-    """
-    dist = torch.linalg.vector_norm(centers[:, :, None, :] - fk_points[:, None, :, :], dim=-1)  # (B, K, 2)
-    dist = torch.nan_to_num(dist, nan=float("inf"))
-    nearest_dist, nearest = dist.min(-1)
-    return torch.where(nearest_dist < gate_px, nearest, class_sides.long())

@@ -1,0 +1,59 @@
+"""The project's Hydra configs as a library: where ``conf/`` is, the resolvers it uses, composing
+a config and building the objects it describes (the CLIs and benchmarks call these)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import hydra
+import lightning as L
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import DictConfig, OmegaConf
+
+#: The config tree: ``$HANDKIT_CONF`` when set, else the repository's top-level ``conf/``.
+CONF_DIR = str(Path(os.environ.get("HANDKIT_CONF", Path(__file__).resolve().parents[1] / "conf")))
+
+
+def cpu_has_native_bf16() -> bool:
+    """True when the CPU reports AMX-BF16 or AVX512-BF16 (bf16 autocast is then fast, not emulated)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def detection_num_classes(classes: str) -> int:
+    """Center heatmap channels of a detection class setup: ``hand`` -> 1, ``sides`` (left/right) -> 2."""
+    setups = {"hand": 1, "sides": 2}
+    if classes not in setups:
+        raise ValueError(f"data.classes must be one of {sorted(setups)}, got {classes!r}")
+    return setups[classes]
+
+
+def register_resolvers() -> None:
+    """Register the ``${handkit_*:}`` resolvers the YAML files use (idempotent)."""
+    if not OmegaConf.has_resolver("handkit_cpu_precision"):
+        OmegaConf.register_new_resolver("handkit_cpu_precision", lambda: "bf16-mixed" if cpu_has_native_bf16() else "32-true")
+    if not OmegaConf.has_resolver("handkit_conf_dir"):  # teleop.yaml's search path for its groups
+        OmegaConf.register_new_resolver("handkit_conf_dir", lambda: CONF_DIR)
+    if not OmegaConf.has_resolver("handkit_num_classes"):
+        OmegaConf.register_new_resolver("handkit_num_classes", detection_num_classes)
+
+
+def compose_config(config_name: str, overrides: list[str]) -> DictConfig:
+    """``conf/<config_name>.yaml`` composed with Hydra ``overrides`` (outside a Hydra app)."""
+    register_resolvers()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        return compose(config_name=config_name, overrides=overrides)
+
+
+def build(cfg: DictConfig) -> tuple[L.LightningDataModule, L.LightningModule]:
+    """Instantiate the DataModule and the task (with its network) from a composed config."""
+    datamodule = hydra.utils.instantiate(cfg.data, _convert_="all")
+    model = hydra.utils.instantiate(cfg.model, _convert_="all")
+    task = hydra.utils.instantiate(cfg.task, model=model, _convert_="all")
+    return datamodule, task

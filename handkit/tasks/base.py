@@ -1,0 +1,84 @@
+"""The shared part of the handkit LightningModules: construction from the task config, the
+training step over a dict of named loss terms, the val / test dispatch and the optimiser."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from torch import nn
+
+from handkit.checks import check_loss_weights
+from handkit.tasks.optim import adam_multistep, check_optimizer
+
+
+class HandTask(L.LightningModule):
+    """Base LightningModule of a handkit task (the ``task`` config group).
+
+    model: the network (built from the ``model`` group). codec: the target settings the task
+    encodes each batch with (:mod:`handkit.codecs`). loss: the loss weights and switches.
+    optimizer: ``lr``, ``weight_decay``, ``milestones``, ``gamma``, ``interval``
+    (:func:`handkit.tasks.optim.adam_multistep`). metric: the evaluation protocol. monitor: the
+    metric checkpointing maximises. The YAML (``conf/task/*.yaml``) holds every default.
+
+    Subclasses implement :meth:`losses` (the loss terms of a batch) and the evaluation hooks
+    :meth:`evaluation_step` (accumulate one batch of stage ``val`` / ``test``) and
+    :meth:`finish_evaluation` (score and log a stage).
+    """
+
+    def __init__(
+        self,
+        model: nn.Module,
+        codec: dict[str, Any],
+        loss: dict[str, Any],
+        optimizer: dict[str, Any],
+        metric: dict[str, Any],
+        monitor: str,
+    ):
+        super().__init__()
+        self.save_hyperparameters(ignore=["model"])
+        self.model = model
+        self.monitor = monitor
+        self.codec_args = dict(codec)
+        self.loss_args = dict(loss)
+        self.optim_args = dict(optimizer)
+        check_optimizer(self.optim_args)
+        check_loss_weights("task.loss", self.loss_args)
+        self.metric_args = dict(metric)
+
+    def forward(self, images: torch.Tensor) -> dict[str, Any]:
+        return self.model(images)
+
+    def losses(self, batch: dict[str, Any]) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+        """The network outputs of ``batch`` and its loss terms: named unweighted terms plus
+        ``loss``, the weighted total that is optimised."""
+        raise NotImplementedError
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        _, terms = self.losses(batch)
+        n = len(batch["image"])
+        self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "loss"}, batch_size=n)
+        self.log("train/loss", terms["loss"], prog_bar=True, batch_size=n)
+        return terms["loss"]
+
+    def evaluation_step(self, stage: str, batch: dict[str, Any]) -> None:
+        raise NotImplementedError
+
+    def finish_evaluation(self, stage: str) -> None:
+        raise NotImplementedError
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        self.evaluation_step("val", batch)
+
+    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        self.evaluation_step("test", batch)
+
+    def on_validation_epoch_end(self) -> None:
+        self.finish_evaluation("val")
+
+    def on_test_epoch_end(self) -> None:
+        self.finish_evaluation("test")
+
+    def configure_optimizers(self) -> dict[str, Any]:
+        return adam_multistep(self.parameters(), self.optim_args)
