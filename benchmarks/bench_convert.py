@@ -12,11 +12,11 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for tests.* and benchmarks.*
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.machine
 
 from benchmarks.machine import machine_line  # noqa: E402
 from data_tools.convert import create_converter, run_conversion  # noqa: E402
-from tests.convert.test_freihand import make_freihand  # noqa: E402
+from data_tools.fixtures.freihand import make_freihand  # noqa: E402
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 

@@ -1,4 +1,5 @@
-"""``handkit-data``: dataset tools (validate, stats, preview, synth, convert).
+"""``handkit-data``: dataset tools (validate, stats, preview, synth, convert, COCO import / export,
+fit-fk-ratio).
 
 Each subcommand is one ``_add_<name>(subparsers)`` function that declares its arguments and sets
 ``func`` to the handler ``(args, console) -> exit code``; add a new one to :data:`SUBCOMMANDS`.
@@ -212,7 +213,36 @@ def _add_import_coco(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_import_coco)
 
 
-SUBCOMMANDS = (_add_validate, _add_stats, _add_preview, _add_synth, _add_convert, _add_export_coco, _add_import_coco)
+def _fit_fk_ratio(args: argparse.Namespace, console: Console) -> int:
+    from data_tools.fit_fk_ratio import check_fit_output, fit_fk_ratio, report_lines, write_fit
+
+    if args.out is not None:
+        check_fit_output(args.out, args.dataset, force=args.force)  # refuse before the work, not after
+    fit = fit_fk_ratio(args.dataset, splits=args.split, hand_center=args.hand_center)
+    for line in report_lines(fit):
+        _say(console, line)
+    if args.out is not None:
+        _say(console, f"wrote {write_fit(fit, args.out, args.dataset, force=args.force)}")
+    return 0
+
+
+def _add_fit_fk_ratio(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fit-fk-ratio", help="fit r of the body FK hand point P_wrist + r (P_wrist - P_elbow) "
+                       "(model.fk_ratio) on a dataset with bodies and hands")
+    p.add_argument("dataset", metavar="DATASET",
+                   help="dataset folder with a bodies table (hands linked by body_id)")
+    p.add_argument("--split", action="append", default=None, metavar="NAME",
+                   help="only hands of this split (repeatable; default: all)")
+    p.add_argument("--hand-center", choices=("bbox", "kp2d"), default="bbox",
+                   help="hand centre: the box centre, or the mean of the annotated 2D hand joints")
+    p.add_argument("--out", default=None, metavar="FILE.json",
+                   help="also write the fit as JSON (never inside the dataset folder)")
+    _add_force(p, "overwrite --out even if no handkit tool wrote it")
+    p.set_defaults(func=_fit_fk_ratio)
+
+
+SUBCOMMANDS = (_add_validate, _add_stats, _add_preview, _add_synth, _add_convert, _add_export_coco,
+               _add_import_coco, _add_fit_fk_ratio)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,6 +8,6 @@ body_backbone: resnet50
 body_width: 1.0
 body_channels: 256
 body_weights: null
-fk_ratio: 0.3            # P_hand = P_wrist + r (P_wrist - P_elbow); fit it with handkit-data fit-fk-ratio
+fk_ratio: 0.3            # P_hand = P_wrist + r (P_wrist - P_elbow); fit r: handkit-data fit-fk-ratio DATASET [--split train] -> model.fk_ratio=<r>
 gate_px: 64.0            # handedness gate, input px
 body_beta: 100.0         # body soft-argmax sharpness

@@ -1,48 +1,18 @@
-"""FreiHAND converter on a tiny fixture in the published layout; also the runner's resume,
-idempotence and --on-error behaviour."""
+"""FreiHAND converter on a tiny fixture in the published layout (data_tools.fixtures.freihand); also
+the runner's resume, idempotence and --on-error behaviour."""
 
 import csv
 import json
 
-import cv2
 import numpy as np
 import pytest
 
 from data_tools.cli import main as data_main
 from data_tools.convert import ConversionError, create_converter, run_conversion
 from data_tools.convert.base import Converter
+from data_tools.fixtures.freihand import K, make_freihand, xyz
 from handkit.data.schema import read_dataset
 from handkit.data.validate import validate_dataset
-
-N = 3  # unique training samples
-K = [[[500.0, 0, 111.5], [0, 500.0, 111.5], [0, 0, 1]], [[450.0, 0, 112.0], [0, 455.0, 110.0], [0, 0, 1]],
-     [[480.0, 0, 111.0], [0, 480.0, 112.0], [0, 0, 1]]]
-
-
-def _xyz(i):
-    rng = np.random.default_rng(i)
-    return (np.array([0.0, 0.0, 0.5 + 0.05 * i]) + rng.uniform(-0.04, 0.04, (21, 3))).tolist()
-
-
-def make_freihand(root, bad_joint_count_at=None, n=N, all_versions=False):
-    """FreiHAND_pub_v2 with n unique samples: version gs for all and hom for sample 1 (or all four
-    versions of every sample); masks for all."""
-    xyz = [_xyz(i) for i in range(n)]
-    if bad_joint_count_at is not None:
-        xyz[bad_joint_count_at] = xyz[bad_joint_count_at][:20]
-    (root / "training" / "rgb").mkdir(parents=True)
-    (root / "training" / "mask").mkdir()
-    (root / "training_K.json").write_text(json.dumps([K[i % len(K)] for i in range(n)]))
-    (root / "training_xyz.json").write_text(json.dumps(xyz))
-    (root / "training_scale.json").write_text(json.dumps([0.03] * n))
-    (root / "training_mano.json").write_text(json.dumps([[list(np.arange(61) * 0.01 + i)] for i in range(n)]))
-    ok, jpg = cv2.imencode(".jpg", np.full((224, 224, 3), 90, np.uint8))
-    image_ids = range(4 * n) if all_versions else [*range(n), 1 + n]
-    for image_id in image_ids:
-        (root / "training" / "rgb" / f"{image_id:08d}.jpg").write_bytes(jpg.tobytes())
-    for base in range(n):
-        (root / "training" / "mask" / f"{base:08d}.jpg").write_bytes(jpg.tobytes())
-    return root
 
 
 def test_converts_exact_values_and_validates(tmp_path):
@@ -54,7 +24,7 @@ def test_converts_exact_values_and_validates(tmp_path):
     assert ids == ["freihand/training/00000000", "freihand/training/00000001", "freihand/training/00000002",
                    "freihand/training/00000004"]
     kp3d = ds.array("instances", "kp3d")
-    assert np.allclose(kp3d[1], np.array(_xyz(1)) * 1000, atol=1e-3)  # metres -> mm, identity joint order
+    assert np.allclose(kp3d[1], np.array(xyz(1)) * 1000, atol=1e-3)  # metres -> mm, identity joint order
     assert np.allclose(kp3d[3], kp3d[1])  # the "hom" version shares sample 1's annotation
     uvw = kp3d[1] @ np.array(K[1]).T
     assert np.allclose(ds.array("instances", "kp2d")[1], uvw[:, :2] / uvw[:, 2:], atol=1e-3)
