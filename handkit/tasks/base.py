@@ -14,7 +14,8 @@ from handkit.tasks.optim import adam_multistep, check_optimizer
 
 
 class HandTask(L.LightningModule):
-    """Base LightningModule of a handkit task (the ``task`` config group).
+    """Base LightningModule of a handkit task (the ``task`` config group); subclasses take the same
+    keyword arguments.
 
     model: the network (built from the ``model`` group). codec: the target settings the task
     encodes each batch with (:mod:`handkit.codecs`). loss: the loss weights and switches.

@@ -9,7 +9,6 @@ from typing import Any
 import cv2
 import numpy as np
 import torch
-from torch import nn
 
 from handkit.checks import check_number
 from handkit.codecs.centernet import RADIUS_RULES, encode_centernet_targets
@@ -37,16 +36,8 @@ class DetectionTask(HandTask):
     threshold of the test figure ``detections_test.png`` written into the run folder).
     """
 
-    def __init__(
-        self,
-        model: nn.Module,
-        codec: dict[str, Any],
-        loss: dict[str, Any],
-        optimizer: dict[str, Any],
-        metric: dict[str, Any],
-        monitor: str,
-    ):
-        super().__init__(model, codec, loss, optimizer, metric, monitor)
+    def __init__(self, **task_config: Any):
+        super().__init__(**task_config)
         if self.codec_args["radius_rule"] not in RADIUS_RULES:
             raise ValueError(f"task.codec.radius_rule must be one of {RADIUS_RULES}, got {self.codec_args['radius_rule']!r}")
         check_number("task.codec.min_overlap", self.codec_args["min_overlap"], 0.0, 1.0, lo_open=True)

@@ -6,7 +6,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from handkit.checks import check_number
 from handkit.codecs.heatmap import encode_heatmaps
@@ -52,16 +51,8 @@ class Pose3DTask(HandTask):
     normalisation).
     """
 
-    def __init__(
-        self,
-        model: nn.Module,
-        codec: dict[str, Any],
-        loss: dict[str, Any],
-        optimizer: dict[str, Any],
-        metric: dict[str, Any],
-        monitor: str,
-    ):
-        super().__init__(model, codec, loss, optimizer, metric, monitor)
+    def __init__(self, **task_config: Any):
+        super().__init__(**task_config)
         check_number("task.codec.sigma", self.codec_args["sigma"], 0.0, 100.0, lo_open=True)
         self.curves: dict[str, dict[str, list[float]]] = {}
         # the training set's mean normalised pose, saved with the checkpoint (the "mean pose" reference)
