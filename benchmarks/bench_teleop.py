@@ -26,12 +26,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
 
 from benchmarks.machine import machine_line
-from handkit.teleop import scenarios
-from handkit.teleop.ik import DLSIK
-from handkit.teleop.mapping import MappingConfig, TeleopMapper
 from handkit.teleop.pilots import keyframe_pilot, move_pilot
-from handkit.teleop.robot import build_robot
-from handkit.teleop.sim import FRAME_RATE, initial_commands, simulate
+from handkit.teleop.scenarios import TASKS
+from handkit.teleop.session import build_session
+from handkit.teleop.sim import FRAME_RATE
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 ROBOTS = ("baxter_inspire", "ur5_inspire")
@@ -39,15 +37,13 @@ ROBOTS = ("baxter_inspire", "ur5_inspire")
 
 def frame_times_ms(robot_name: str, repeats: int) -> np.ndarray:
     """Wall ms of mapping + IK (all arms) per frame of a 10 s circle stream, over ``repeats`` passes."""
-    robot = build_robot(robot_name)
-    ik = DLSIK(robot)
-    start = initial_commands(robot, ik)
-    config = MappingConfig(arms=robot.arms)
-    frames = move_pilot("circle", config, duration_s=10.0)
+    session = build_session(robot_name)
+    robot, ik = session.robot, session.ik
+    frames = move_pilot("circle", session.mapping, duration_s=10.0)
     dt = 1.0 / FRAME_RATE
     out = []
     for _ in range(repeats):
-        mapper = TeleopMapper(config, initial=start)
+        mapper = session.mapper()
         q = {a: robot.init_arm_q[a].copy() for a in robot.arms}
         for recs in frames:
             t0 = time.perf_counter()
@@ -60,20 +56,15 @@ def frame_times_ms(robot_name: str, repeats: int) -> np.ndarray:
 
 def sim_speed(scenario: str, robot_name: str = "baxter_inspire") -> tuple[float, float]:
     """(simulated s, wall s) of one scripted run of ``scenario`` through mapping, IK and physics."""
-    task = scenario in ("box_carry", "cup_insertion")
-    robot = build_robot(robot_name, scenario if task else None)
-    ik = DLSIK(robot)
-    start = initial_commands(robot, ik)
-    config = MappingConfig(arms=robot.arms)
+    task = TASKS.get(scenario)
+    session = build_session(robot_name, scenario if task else None)
     if task:
-        script = {"box_carry": scenarios.box_carry_keyframes, "cup_insertion": scenarios.cup_insertion_keyframes}
-        frames = keyframe_pilot(script[scenario](start), config)
+        frames = keyframe_pilot(task.keyframes_for(session.robot, session.start), session.mapping)
     else:
-        frames = move_pilot(scenario, config, duration_s=10.0)
-    mapper = TeleopMapper(config, initial=start)
+        frames = move_pilot(scenario, session.mapping, duration_s=10.0)
     t0 = time.perf_counter()
-    log = simulate(robot, (mapper.step(f) for f in frames), ik=ik)
-    return float(log["t"][-1]), time.perf_counter() - t0
+    log = session.run(frames)
+    return float(log.t[-1]), time.perf_counter() - t0
 
 
 def main() -> None:
@@ -102,7 +93,7 @@ def main() -> None:
         "",
         (
             "Servo loop speed: scripted pilot -> mapping -> IK -> MuJoCo at dt 2 ms with logging every step "
-            "(`handkit.teleop.sim.simulate`), Baxter + 2 Inspire-like hands."
+            "(`handkit.teleop.session.Session.run`), Baxter + 2 Inspire-like hands."
         ),
         "",
         "| scenario | simulated s | wall s | x real time |",

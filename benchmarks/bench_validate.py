@@ -14,12 +14,12 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for tests.* and benchmarks.*
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.* and data_tools.*
 
 from benchmarks.machine import machine_line  # noqa: E402
 from handkit.data.synth import generate_dataset
 from handkit.data.validate import validate_dataset
-from tests.test_validate import many_hands_dataset
+from data_tools.fixtures.projected_hands import many_hands_dataset
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 

@@ -14,6 +14,7 @@ import pytest
 from PIL import Image
 
 from handkit.data import schema
+from data_tools.fixtures.projected_hands import many_hands_dataset
 from handkit.data.validate import TRAILER_BYTES, Violation, validate_dataset
 from handkit.skeleton import BODY_FORMAT, NUM_BODY_KEYPOINTS, NUM_HAND_JOINTS
 
@@ -242,32 +243,6 @@ def test_body_lengths(tmp_path: Path):
     v = only(validate_dataset(write_dataset(tmp_path / "ds", samples, instances, bodies)))
     assert (v.table, v.sample_id, v.instance_id, v.column) == ("bodies", "tiny/000001", 1, "kp2d")
     assert str(v).startswith("bodies[sample=tiny/000001, body=1].kp2d:")
-
-
-def many_hands_dataset(root: Path, n_samples: int, per_sample: int, bad_index: int):
-    """A dataset of n_samples x per_sample projected hands (no image files), with one hand's kp2d
-    off by 4 px at ``bad_index``; returns (root, (sample_id, instance_id, "kp2d") of the bad one)."""
-    n = n_samples * per_sample
-    rng = np.random.default_rng(0)
-    kp3d = rng.uniform([-50, -40, 300], [50, 40, 500], (n, NUM_HAND_JOINTS, 3))
-    proj = kp3d @ K.T
-    kp2d = proj[..., :2] / proj[..., 2:3]
-    kp2d[bad_index, 3] += 4.0
-    sids = np.array([f"big/{i:06d}" for i in range(n_samples)])
-    samples = schema.table_from_columns("samples", n_samples, {
-        "sample_id": sids, "dataset": ["big"] * n_samples, "split": ["train"] * n_samples,
-        "image_path": ["x.png"] * n_samples, "image_width": np.full(n_samples, W, np.int32),
-        "image_height": np.full(n_samples, H, np.int32), "K": np.broadcast_to(K, (n_samples, 3, 3)),
-    })
-    state = np.full((n, NUM_HAND_JOINTS), 2, np.uint8)
-    instances = schema.table_from_columns("instances", n, {
-        "sample_id": np.repeat(sids, per_sample), "instance_id": np.tile(np.arange(per_sample, dtype=np.int16), n_samples),
-        "hand_side": ["left"] * n, "side_source": ["synthetic"] * n, "bbox_source": ["synthetic"] * n,
-        "bbox_xyxy": np.tile([1, 1, 20, 20], (n, 1)), "kp2d": kp2d, "kp2d_state": state, "kp3d": kp3d, "kp3d_state": state,
-    })
-    with schema.atomic_dataset_dir(root) as tmp:
-        schema.write_tables(tmp, schema.make_manifest("big", samples), samples, instances)
-    return root, (str(sids[bad_index // per_sample]), bad_index % per_sample, "kp2d")
 
 
 def test_one_bad_hand_among_thousands_is_named(tmp_path: Path):

@@ -1,4 +1,4 @@
-"""The per-hand capture record and its JSON Lines stream file (schema version 1.0).
+"""The per-hand capture record and its JSON Lines stream file (schema version 1.1).
 
 One record is one hand seen in one camera frame. Units and frames follow handkit: mm in the
 colour camera frame (x right, y down, z forward), joints in the canonical 21-joint order of
@@ -6,16 +6,20 @@ colour camera frame (x right, y down, z forward), joints in the canonical 21-joi
 
 File layout (UTF-8, one JSON object per line)::
 
-    {"schema": "handkit.hand_records", "version": "1.0", ...free metadata}
-    {"frame": 0, "t": 0.0, "side": "right", "score": 0.98, "joints": [[x, y, z] x 21],
+    {"schema": "handkit.hand_records", "version": "1.1", ...free metadata}
+    {"frame": 0, "t": 0.0, "side": "right", "score": 0.98, "kp3d_rel": [[x, y, z] x 21],
      "wrist": [x, y, z], "quat": [w, x, y, z], "gesture": "5"}
     ...
 
 ``frame`` groups the records of one camera frame (a frame index with no line is a frame with no
-hand); ``t`` is the frame time in s; ``joints`` are root-relative (wrist = joint 0 at the
-origin); ``wrist`` is the absolute wrist position; ``quat`` the palm orientation of
+hand); ``t`` is the frame time in s; ``kp3d_rel`` are the joints root-relative (wrist = joint 0
+at the origin; the dataset schema's ``kp3d`` minus the wrist); ``wrist`` is the absolute wrist
+position; ``quat`` the palm orientation of
 :func:`handkit.hand.joint_geometry.palm_frame`; ``gesture`` is optional (null). A number may be null,
 read as NaN: a failed estimate, which the teleop mapping treats as a missing hand.
+
+Versions. :func:`write_records` writes version 1.1. :func:`read_records` also reads version 1.0
+files, whose ``kp3d_rel`` field was named ``joints`` (:data:`RENAMED_FIELDS`); nothing else differs.
 
 Timing. The header may give the stream's frame rate ``fps`` (frames/s, default
 :data:`DEFAULT_STREAM_FPS`) and ``t0``, the time of frame 0 in s (default 0). Frame ``i``'s nominal
@@ -63,7 +67,9 @@ if TYPE_CHECKING:
     from handkit.data.schema import HandDataset
 
 RECORD_SCHEMA = "handkit.hand_records"
-RECORD_SCHEMA_VERSION = "1.0"
+RECORD_SCHEMA_VERSION = "1.1"
+#: Older versions still read: version -> {field name in that version's files: record field}.
+RENAMED_FIELDS: dict[str, dict[str, str]] = {"1.0": {"joints": "kp3d_rel"}}
 RECORD_SIDES = ("left", "right")
 #: Record fields in file order: (name, array shape or None for a scalar).
 RECORD_FIELDS: tuple[tuple[str, tuple[int, ...] | None], ...] = (
@@ -71,7 +77,7 @@ RECORD_FIELDS: tuple[tuple[str, tuple[int, ...] | None], ...] = (
     ("t", None),
     ("side", None),
     ("score", None),
-    ("joints", (NUM_HAND_JOINTS, 3)),
+    ("kp3d_rel", (NUM_HAND_JOINTS, 3)),
     ("wrist", (3,)),
     ("quat", (4,)),
     ("gesture", None),
@@ -95,13 +101,14 @@ SAME_FRAME_TIME_TOL_S = 1e-6
 @dataclasses.dataclass(frozen=True)
 class HandRecord:
     """One hand in one frame: frame index, time t (s), side, detector score in [0, 1], root-relative
-    joints (21, 3) mm, absolute wrist (3,) mm (camera frame), palm quaternion (4,) wxyz, gesture."""
+    joints ``kp3d_rel`` (21, 3) mm, absolute wrist (3,) mm (camera frame), palm quaternion (4,) wxyz,
+    gesture."""
 
     frame: int
     t: float
     side: str
     score: float
-    joints: np.ndarray
+    kp3d_rel: np.ndarray
     wrist: np.ndarray
     quat: np.ndarray
     gesture: str | None = None
@@ -119,24 +126,24 @@ class HandRecord:
             object.__setattr__(self, name, value)
 
     @property
-    def joints_abs(self) -> np.ndarray:
+    def kp3d(self) -> np.ndarray:
         """(21, 3) absolute joints in mm, camera frame."""
-        return self.joints + self.wrist
+        return self.kp3d_rel + self.wrist
 
     @property
     def is_finite(self) -> bool:
-        """True when joints, wrist, quat and score hold no NaN / inf."""
+        """True when kp3d_rel, wrist, quat and score hold no NaN / inf."""
         return bool(
-            np.isfinite(self.joints).all() and np.isfinite(self.wrist).all() and np.isfinite(self.quat).all()
+            np.isfinite(self.kp3d_rel).all() and np.isfinite(self.wrist).all() and np.isfinite(self.quat).all()
         ) and math.isfinite(self.score)
 
 
-def record_from_joints(
-    frame: int, t: float, side: str, joints_abs: np.ndarray, score: float = 1.0, gesture: str | None = None
+def record_from_kp3d(
+    frame: int, t: float, side: str, kp3d: np.ndarray, score: float = 1.0, gesture: str | None = None
 ) -> HandRecord:
-    """Build a record from absolute camera-frame joints (21, 3) mm: root-relative joints, the
-    wrist and the palm quaternion of :func:`handkit.hand.joint_geometry.palm_frame`."""
-    j = np.asarray(joints_abs, dtype=np.float64)
+    """Build a record from absolute camera-frame joints ``kp3d`` (21, 3) mm: root-relative joints,
+    the wrist and the palm quaternion of :func:`handkit.hand.joint_geometry.palm_frame`."""
+    j = np.asarray(kp3d, dtype=np.float64)
     wrist = j[WRIST]
     return HandRecord(
         frame, float(t), side, float(score), j - wrist, wrist, rotmat_to_quat(palm_frame(j, side)), gesture
@@ -154,7 +161,7 @@ def record_to_dict(rec: HandRecord) -> dict[str, Any]:
         "t": float(rec.t),
         "side": rec.side,
         "score": float(rec.score) if math.isfinite(rec.score) else None,
-        "joints": _json_array(rec.joints),
+        "kp3d_rel": _json_array(rec.kp3d_rel),
         "wrist": _json_array(rec.wrist),
         "quat": _json_array(rec.quat),
         "gesture": rec.gesture,
@@ -175,11 +182,13 @@ def _number_array(value: Any, shape: tuple[int, ...], where: str) -> np.ndarray:
     return np.array([np.nan if v is None else float(v) for v in flat]).reshape(shape)
 
 
-def record_from_dict(obj: Any, where: str = "record") -> HandRecord:
-    """Validate one JSON object -> record; errors name ``where`` (e.g. ``"file.jsonl:3"``) and the field."""
+def record_from_dict(obj: Any, where: str = "record", version: str = RECORD_SCHEMA_VERSION) -> HandRecord:
+    """Validate one JSON object of a ``version`` file -> record; errors name ``where`` (e.g.
+    ``"file.jsonl:3"``) and the field as that version names it."""
     if not isinstance(obj, dict):
         raise ValueError(f"{where}: expected a JSON object, got {type(obj).__name__}")  # noqa: TRY004 (a file error)
-    names = [n for n, _ in RECORD_FIELDS]
+    file_name = {new: old for old, new in RENAMED_FIELDS.get(version, {}).items()}
+    names = [file_name.get(n, n) for n, _ in RECORD_FIELDS]
     missing = [n for n in names if n not in obj and n != "gesture"]
     if missing:
         raise ValueError(f"{where}: missing field {missing[0]!r}")
@@ -200,7 +209,8 @@ def record_from_dict(obj: Any, where: str = "record") -> HandRecord:
     gesture = obj.get("gesture")
     if gesture is not None and not isinstance(gesture, str):
         raise ValueError(f"{where}: field 'gesture' must be a string or null, got {gesture!r}")
-    arrays = {n: _number_array(obj[n], s, f"{where}: field {n!r}") for n, s in RECORD_FIELDS if s is not None}
+    arrays = {n: _number_array(obj[file_name.get(n, n)], s, f"{where}: field {file_name.get(n, n)!r}")
+              for n, s in RECORD_FIELDS if s is not None}
     return HandRecord(
         frame=frame,
         t=float(t),
@@ -355,14 +365,15 @@ def read_records(
             if header is None:
                 if not isinstance(obj, dict) or obj.get("schema") != RECORD_SCHEMA:
                     raise ValueError(f"{where}: first line must be a header with schema {RECORD_SCHEMA!r}")
-                if obj.get("version") != RECORD_SCHEMA_VERSION:
+                if obj.get("version") not in (RECORD_SCHEMA_VERSION, *RENAMED_FIELDS):
                     raise ValueError(
-                        f"{where}: field 'version' is {obj.get('version')!r}, this reader supports {RECORD_SCHEMA_VERSION!r}"
+                        f"{where}: field 'version' is {obj.get('version')!r}, this reader supports "
+                        f"{RECORD_SCHEMA_VERSION!r} and {', '.join(map(repr, RENAMED_FIELDS))}"
                     )
                 header = obj
                 timing = StreamTiming.from_header(header, where, fps, max_duration_s, max_gap_s)
                 continue
-            rec = record_from_dict(obj, where)
+            rec = record_from_dict(obj, where, header["version"])
             timing.check(rec.frame, rec.t, where)
             records.append(rec)
     if header is None:
@@ -428,11 +439,11 @@ def records_from_dataset(
                 continue
             side = inst.at[row, "hand_side"]
             recs.append(
-                record_from_joints(
+                record_from_kp3d(
                     frame=i,
                     t=i / fps,
                     side=side if side in RECORD_SIDES else unknown_side,
-                    joints_abs=joints,
+                    kp3d=joints,
                     gesture=_label(inst.at[row, "gesture"]) or _label(gesture),
                 )
             )

@@ -32,10 +32,8 @@ import pandas as pd
 from handkit.reports.paper_numbers import TELEOP_MEASURES, TELEOP_TABLE_B8, TELEOP_TASK_LIMITS_S
 from handkit.reports.plots import save_figure
 from handkit.reports.tables import collect_runs, write_table
-from handkit.teleop.scoring import log_arms
+from handkit.teleop.simlog import LOG_FILE, SimLog, as_sim_log
 
-#: The simulation log a teleop run folder holds beside its metrics file.
-LOG_FILE = "log.npz"
 #: Mapping gains shown in the table's ``gains`` column (SPEC §6: k_p, k_o, k_g), when present.
 GAIN_KEYS = ("kp", "ko", "kg")
 #: Column names: each says what its number measures (see the module docstring).
@@ -249,13 +247,12 @@ def teleop_b8(
         if len(benchmarks) > 1:
             row["benchmark"] = benchmarks.index(rec["benchmark"])
         if (run_dir / LOG_FILE).is_file():
-            with np.load(run_dir / LOG_FILE) as log:
-                png = trajectory_plot(
-                    log,
-                    out_dir / f"teleop_trajectory_{i:02d}.png",
-                    title=f"{run_dir.name}: {row['scenario']}",
-                    force=force,
-                )
+            png = trajectory_plot(
+                SimLog.load(run_dir / LOG_FILE),
+                out_dir / f"teleop_trajectory_{i:02d}.png",
+                title=f"{run_dir.name}: {row['scenario']}",
+                force=force,
+            )
             row["trajectory plot"] = png.name
             paths.append(png)
         rows.append(row)
@@ -381,17 +378,18 @@ def teleop_table(
 
 
 def trajectory_plot(
-    log: Mapping[str, np.ndarray], out_png: str | os.PathLike, title: str = "", force: bool = False
+    log: SimLog | Mapping[str, np.ndarray], out_png: str | os.PathLike, title: str = "", force: bool = False
 ) -> Path:
     """Paper B Fig. 9 style: commanded (target) vs achieved (TCP) EE position per axis over time,
     and the 3D path (equal axis scales), one row per arm; positions in mm in the robot base frame.
-    Saved through the output guard (:func:`handkit.reports.plots.save_figure`)."""
-    arms = log_arms(log)
-    t = np.asarray(log["t"])
+    ``log`` a :class:`SimLog` or its file arrays. Saved through the output guard
+    (:func:`handkit.reports.plots.save_figure`)."""
+    log = as_sim_log(log)
+    arms, t = list(log.arms), log.t
     fig = plt.figure(figsize=(14.0, 3.2 * len(arms)), dpi=110)
     for r, arm in enumerate(arms):
-        cmd = np.asarray(log[f"{arm}/pos_target"]) * 1000.0
-        ach = np.asarray(log[f"{arm}/pos_actual"]) * 1000.0
+        cmd = log.arms[arm].pos_target * 1000.0
+        ach = log.arms[arm].pos_actual * 1000.0
         for k, axis in enumerate("xyz"):
             ax = fig.add_subplot(len(arms), 4, 4 * r + k + 1)
             ax.plot(t, cmd[:, k], "--", color="tab:blue", linewidth=1.2, label="commanded")

@@ -1,1 +1,2 @@
-"""Teleoperation: robot models, IK, the servo / simulation loop, scenarios and scoring inputs."""
+"""Teleoperation: robot models, IK, the servo / simulation loop and its log, the session that wires
+them to the mapping, scenarios and scoring."""

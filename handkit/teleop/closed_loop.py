@@ -29,13 +29,13 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from handkit.data.codecs import from_heatmap_coords
+from handkit.codecs.heatmap import from_heatmap_coords
 from handkit.data.transforms import crop_hand, mirror_crop, to_tensor_image
 from handkit.hand.gestures import GESTURES
 from handkit.hand.kinematics import forward_kinematics
 from handkit.hand.shape import FOREARM_STUB, WRIST_RADIUS, hand_capsules, palm_faces
 from handkit.models import create_model
-from handkit.pipeline.records import HandRecord, record_from_joints
+from handkit.pipeline.records import HandRecord, record_from_kp3d
 from handkit.render import LABEL_BODY, SIDE_LABELS, Capsules, compose, mask_box
 from handkit.skeleton import REFERENCE_BONES, WRIST
 
@@ -63,7 +63,7 @@ class RenderedSequence:
 class PoseEstimator:
     """A 3DHandPoseNet with the crop / normalisation settings it was trained with.
 
-    ``network(images (B, 3, S, S)) -> {"heatmaps": [(B, 21, S/stride, S/stride), ...], "joints3d": (B, 21, 3)}``
+    ``network(images (B, 3, S, S)) -> {"heatmaps": [(B, 21, S/stride, S/stride), ...], "kp3d_norm": (B, 21, 3)}``
     with joints root-relative and divided by the ``scale_bone`` length (the loop re-roots them at the wrist).
     ``trained`` is False for the randomly initialised stand-in.
     """
@@ -115,7 +115,7 @@ def render_sequence(frames: Sequence[Sequence[HandRecord]], gesture: str, image_
     recs = [r for f in frames for r in f]
     if not recs:
         raise ValueError("render_sequence: the stream holds no hand")
-    K = framing_intrinsics(np.concatenate([r.joints_abs for r in recs]), image_size)
+    K = framing_intrinsics(np.concatenate([r.kp3d for r in recs]), image_size)
     geometry = {}
     for side in sorted({r.side for r in recs}):
         local, bone_frames = forward_kinematics(GESTURES[gesture], side=side)
@@ -130,8 +130,8 @@ def render_sequence(frames: Sequence[Sequence[HandRecord]], gesture: str, image_
         caps = Capsules()
         for rec in recs:
             local, (a, b, ra, rb, _), faces = geometry[rec.side]
-            rot, t = fit_rigid(local, rec.joints_abs)
-            residual = np.abs(local @ rot.T + t - rec.joints_abs).max()
+            rot, t = fit_rigid(local, rec.kp3d)
+            residual = np.abs(local @ rot.T + t - rec.kp3d).max()
             if residual > RIGID_TOL_MM:
                 raise ValueError(f"render_sequence: frame {i} {rec.side} hand is not the rigid {gesture!r} "
                                  f"preset (off by {residual:.1f} mm)")
@@ -153,16 +153,16 @@ def untrained_estimator(seed: int = 0, crop_enlarge: float = 1.2) -> PoseEstimat
     """A randomly initialised CPU-preset 3DHandPoseNet (64² crops): a stand-in that makes the loop run."""
     torch.manual_seed(seed)
     net = create_model("pose3dnet", **UNTRAINED_SIZES)
-    return PoseEstimator(net.eval(), UNTRAINED_SIZES["input_size"], 4, crop_enlarge, "middle_mcp_pip", "right",
-                         trained=False, source="untrained")
+    return PoseEstimator(net.eval(), UNTRAINED_SIZES["input_size"], net.heatmap_stride, crop_enlarge,
+                         "middle_mcp_pip", "right", trained=False, source="untrained")
 
 
 def load_estimator(ckpt_path: str | Path) -> PoseEstimator:
     """Load the network of a :class:`~handkit.tasks.pose3d.Pose3DTask` checkpoint with the crop settings of its run.
 
     The run's ``config.yaml`` (written by ``handkit-train``, in a folder above the checkpoint)
-    rebuilds the network and gives the data settings (input size, heatmap stride, crop enlargement,
-    canonical side) and the target normalisation (scale bone). Only the network's weights
+    rebuilds the network (which knows its heatmap stride) and gives the data settings (input size,
+    crop enlargement, canonical side) and the target normalisation (scale bone). Only the network's weights
     (``model.*`` of the task's state dict) are loaded, strictly.
 
     The file is read with ``torch.load(weights_only=True)``, as ``handkit-eval`` / ``handkit-export``
@@ -194,7 +194,7 @@ def load_estimator(ckpt_path: str | Path) -> PoseEstimator:
                          "(not a handkit Pose3DTask checkpoint)")
     net.load_state_dict(weights)
     data = run["data"]
-    return PoseEstimator(net.eval(), int(data["input_size"]), int(data["heatmap_stride"]), float(data["crop_enlarge"]),
+    return PoseEstimator(net.eval(), int(data["input_size"]), int(net.heatmap_stride), float(data["crop_enlarge"]),
                          data["scale_bone"], data.get("canonical_side"), trained=True, source=str(ckpt.resolve()))
 
 
@@ -244,7 +244,7 @@ def _predict(estimator: PoseEstimator, crops: np.ndarray, batch: int = 64) -> tu
         flat = heat.flatten(1).argmax(1)
         xy = torch.stack([flat % heat.shape[-1], flat // heat.shape[-1]], -1).double().numpy()
         wrist.append(from_heatmap_coords(xy, estimator.heatmap_stride))
-        joints.append(out["joints3d"].double().numpy())
+        joints.append(out["kp3d_norm"].double().numpy())
     return np.concatenate(joints), np.concatenate(wrist)
 
 
@@ -293,11 +293,11 @@ def perceive_sequence(seq: RenderedSequence, estimator: PoseEstimator, gesture: 
             wrist = back_project(uv_image, z + wrist_depth_offset_mm, seq.K)
             rel = joints * bone
             rel = rel - rel[WRIST]
-            est = record_from_joints(i, rec.t, rec.side, rel + wrist, score=1.0, gesture=gesture)
+            est = record_from_kp3d(i, rec.t, rec.side, rel + wrist, score=1.0, gesture=gesture)
             stream[i].append(est)
             errors["wrist"].append(float(np.linalg.norm(est.wrist - rec.wrist)))
-            errors["pose"].append(float(np.linalg.norm(est.joints - rec.joints, axis=-1).mean()))
-            errors["abs"].append(float(np.linalg.norm(est.joints_abs - rec.joints_abs, axis=-1).mean()))
+            errors["pose"].append(float(np.linalg.norm(est.kp3d_rel - rec.kp3d_rel, axis=-1).mean()))
+            errors["abs"].append(float(np.linalg.norm(est.kp3d - rec.kp3d, axis=-1).mean()))
     total = sum(len(f) for f in seq.truth)
     done = len(errors["wrist"])
     metrics: dict[str, float] = {"hands_estimated": done, "hands_missed": total - done}

@@ -38,7 +38,7 @@ import numpy as np
 from handkit.hand.gestures import GESTURES
 from handkit.hand.joint_geometry import finger_bend_angles, palm_frame, set_finger_bends
 from handkit.hand.kinematics import forward_kinematics
-from handkit.pipeline.records import HandRecord, record_from_joints
+from handkit.pipeline.records import HandRecord, record_from_kp3d
 from handkit.rotations import (
     quat_angle,
     quat_inverse,
@@ -353,7 +353,7 @@ class TeleopMapper:
         if rec.score < self.config.min_score:
             self.counts["hand_low_score"] += 1
             return None
-        if hand_is_degenerate(rec.joints):
+        if hand_is_degenerate(rec.kp3d_rel):
             self.counts["hand_degenerate"] += 1
             return None
         return rec
@@ -365,8 +365,8 @@ class TeleopMapper:
         finger angles come out non-finite."""
         cfg = self.config
         with np.errstate(invalid="ignore", divide="ignore"):
-            hand_quat = rotmat_to_quat(palm_frame(rec.joints, rec.side))
-            angles = finger_bend_angles(rec.joints)
+            hand_quat = rotmat_to_quat(palm_frame(rec.kp3d_rel, rec.side))
+            angles = finger_bend_angles(rec.kp3d_rel)
         if not (np.isfinite(hand_quat).all() and np.isfinite(angles).all()):
             return None
         pos, quat = st.last.pos, st.last.quat
@@ -526,5 +526,5 @@ def human_stream_from_robot_keyframes(
         to_cam = quat_to_rotmat(np.stack(q_human)) @ palm_frame(base, side).T  # (N, 3, 3)
         joints = local @ np.swapaxes(to_cam, -1, -2) + wrist[:, None, :]
         for i, t in enumerate(times):
-            frames[i].append(record_from_joints(i, t, side, joints[i]))
+            frames[i].append(record_from_kp3d(i, t, side, joints[i]))
     return frames

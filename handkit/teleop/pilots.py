@@ -31,7 +31,7 @@ import numpy as np
 from handkit.hand.gestures import GESTURES
 from handkit.hand.joint_geometry import palm_frame
 from handkit.hand.kinematics import forward_kinematics
-from handkit.pipeline.records import HandRecord, record_from_joints
+from handkit.pipeline.records import HandRecord, record_from_kp3d
 from handkit.skeleton import SIDE_SWAP
 from handkit.teleop.mapping import (
     HUMAN_START_FRAME,
@@ -91,15 +91,15 @@ def perturb_stream(
         new = []
         for r in recs:
             if noise_mm > 0:
-                noisy = r.joints_abs + rng.normal(0.0, noise_mm, (21, 3))
-                r = record_from_joints(r.frame, r.t, r.side, noisy, r.score, r.gesture)
+                noisy = r.kp3d + rng.normal(0.0, noise_mm, (21, 3))
+                r = record_from_kp3d(r.frame, r.t, r.side, noisy, r.score, r.gesture)
             lost = [d for d in dropouts if d.start_s <= r.t < d.end_s and d.side in (None, r.side)]
             if any(d.kind == "missing" for d in lost):
                 continue
             if lost:
                 nan = np.full(3, np.nan)
                 r = dataclasses.replace(
-                    r, joints=np.full((21, 3), np.nan), wrist=nan, quat=np.full(4, np.nan)
+                    r, kp3d_rel=np.full((21, 3), np.nan), wrist=nan, quat=np.full(4, np.nan)
                 )
             if any(a <= r.t < b for a, b in swaps):
                 r = dataclasses.replace(r, side=SIDE_SWAP[r.side])
@@ -142,7 +142,7 @@ def move_pilot(
         local, _ = forward_kinematics(GESTURES[gesture], side=side)
         posed = local @ (HUMAN_START_FRAME @ palm_frame(local, side).T).T
         for i, t in enumerate(times):
-            frames[i].append(record_from_joints(i, t, side, posed + wrist[i], gesture=gesture))
+            frames[i].append(record_from_kp3d(i, t, side, posed + wrist[i], gesture=gesture))
     return perturb_stream(frames, rng, noise_mm, dropouts, swaps)
 
 

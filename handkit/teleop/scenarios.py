@@ -1,5 +1,6 @@
 """Teleop scenarios in the robot base frame: "move" reference paths, box carry and cup insertion
-keyframes, and the ROBOT.md §5 success rules evaluated on a simulation log.
+keyframes, and the ROBOT.md §5 success rules evaluated on a simulation log; :data:`TASKS` registers
+the task scenarios (keyframes + success rule) by name.
 
 Keyframes are a plain list ``[(t_s, {arm: ArmCommand}), ...]`` sorted by time: each entry is the robot-frame
 TCP pose (m, wxyz) and the 6 Inspire commands (rad) an arm should have reached at ``t_s``. Between
@@ -9,14 +10,20 @@ keyframes position and hand commands are linear and the orientation is slerped
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from handkit.rotations import slerp
 from handkit.teleop.ik import mj_mat_to_quat
 from handkit.teleop.robot import scene
+from handkit.teleop.simlog import SimLog
 from handkit.teleop.types import ArmCommand
+
+if TYPE_CHECKING:
+    from handkit.teleop.robot.model import RobotModel
 
 Keyframes = list[tuple[float, dict[str, ArmCommand]]]
 SHAPES = ("circle", "square", "figure8")
@@ -60,6 +67,15 @@ def move_targets(start: np.ndarray, arm: str, shape: str, t: np.ndarray, period:
     uv = reference_path(shape, t, period, radius)
     lateral = uv[..., 0] if arm == "right" else -uv[..., 0]
     return np.asarray(start, dtype=np.float64) + np.stack([np.zeros_like(lateral), lateral, uv[..., 1]], axis=-1)
+
+
+def ideal_path(start: dict[str, ArmCommand], arms: Sequence[str], shape: str, period: float, radius: float,
+               gain: np.ndarray, n_frames: int, frame_rate: float = 30.0) -> dict[str, np.ndarray]:
+    """The ideal human-scaled robot path (F, 3) m of each of ``arms`` at the ``n_frames`` control
+    frames of a move scenario: ``shape`` drawn from the arm's start position, scaled per axis by
+    ``gain`` (3,) (the mapping's kp over the kp the pilot's stream was drawn for)."""
+    t = np.arange(n_frames) / frame_rate
+    return {a: start[a].pos + gain * move_targets(np.zeros(3), a, shape, t, period, radius) for a in arms}
 
 
 def move_frames(start: dict[str, ArmCommand], shape: str, period: float, duration: float,
@@ -188,6 +204,11 @@ class TaskResult:
     time_to_success: float
     details: dict[str, float]
 
+    def scores(self) -> dict[str, bool | float | None]:
+        """``{"success", "time_to_success_s"}`` for :func:`handkit.teleop.scoring.score_run` (None when never met)."""
+        when = self.time_to_success
+        return {"success": self.success, "time_to_success_s": float(when) if np.isfinite(when) else None}
+
 
 def _tilt_deg(quat: np.ndarray) -> np.ndarray:
     """Angle (deg) between each body's z axis and world z for (N, 4) wxyz quats."""
@@ -209,15 +230,15 @@ def _first_held(ok: np.ndarray, t: np.ndarray, hold_s: float) -> float:
     return float("nan")
 
 
-def box_carry_success(log: dict[str, np.ndarray], lift: float = BOX_LIFT, hold_s: float = 2.0,
+def box_carry_success(log: SimLog, lift: float = BOX_LIFT, hold_s: float = 2.0,
                       max_slip: float = 0.010, max_tilt_deg: float = 10.0) -> TaskResult:
     """Box carry rule (ROBOT.md §5): the box rises >= 80 % of the hand lift, slips < 10 mm relative to the hands'
     midpoint (since lift-off) and tilts < 10°, all held for ``hold_s`` seconds.
 
     The hand lift is the smaller of the commanded ``lift`` (m) and the hands' achieved rise since lift-off.
     """
-    t, box, box_q = log["t"], log["objects/box/pos"], log["objects/box/quat"]
-    hands = 0.5 * (log["left/pos_actual"] + log["right/pos_actual"])
+    t, box, box_q = log.t, log.objects["box"].pos, log.objects["box"].quat
+    hands = 0.5 * (log.arms["left"].pos_actual + log.arms["right"].pos_actual)
     rise = box[:, 2] - box[0, 2]
     lifted = np.flatnonzero(rise > 0.005)
     if len(lifted) == 0:
@@ -237,15 +258,15 @@ def box_carry_success(log: dict[str, np.ndarray], lift: float = BOX_LIFT, hold_s
     return TaskResult(bool(np.isfinite(when)), when, details)
 
 
-def cup_insertion_success(log: dict[str, np.ndarray], arm: str = "right", max_offset: float = 0.01,
+def cup_insertion_success(log: SimLog, arm: str = "right", max_offset: float = 0.01,
                           max_angle_deg: float = 10.0, min_depth_frac: float = 0.5,
                           max_drop: float = 0.02) -> TaskResult:
     """Cup insertion rule (ROBOT.md §5): cup A's axis within 1 cm and 10° of cup B's, A descended to >= 50 % of
     B's depth, and no drop (A never moved > ``max_drop`` m relative to the hand after lift-off)."""
-    t = log["t"]
-    a_pos, a_q = log["objects/cup_a/pos"], log["objects/cup_a/quat"]
-    b_pos = log["objects/cup_b/pos"]
-    hand = log[f"{arm}/pos_actual"]
+    t = log.t
+    a_pos, a_q = log.objects["cup_a"].pos, log.objects["cup_a"].quat
+    b_pos = log.objects["cup_b"].pos
+    hand = log.arms[arm].pos_actual
     lifted = np.flatnonzero(a_pos[:, 2] - a_pos[0, 2] > 0.01)
     if len(lifted) == 0:
         return TaskResult(False, float("nan"), {"max_rise_m": float(np.max(a_pos[:, 2] - a_pos[0, 2]))})
@@ -263,3 +284,28 @@ def cup_insertion_success(log: dict[str, np.ndarray], arm: str = "right", max_of
     details = {"final_offset_m": float(offset[-1]), "final_depth_frac": float(depth[-1]),
                "final_angle_deg": float(angle[-1]), "max_drift_m": float(drift.max())}
     return TaskResult(len(hit) > 0, when, details)
+
+
+@dataclass(frozen=True)
+class Task:
+    """A task scenario: its ``name`` (also the name of its scene), the robot ``keyframes`` script
+    from the arms' start commands, its ROBOT.md §5 ``success`` rule and the ``arms`` the script drives."""
+
+    name: str
+    keyframes: Callable[[dict[str, ArmCommand]], Keyframes]
+    success: Callable[[SimLog], TaskResult]
+    arms: tuple[str, ...]
+
+    def keyframes_for(self, robot: RobotModel, start: dict[str, ArmCommand]) -> Keyframes:
+        """:attr:`keyframes` from ``start``; raises when ``robot`` lacks one of :attr:`arms`."""
+        if not set(self.arms) <= set(robot.arms):
+            need = " and ".join(f"a {a}" for a in self.arms)
+            raise ValueError(f"scenario={self.name} needs {need} arm; robot {robot.name} has {robot.arms}")
+        return self.keyframes(start)
+
+
+#: Task scenarios by name.
+TASKS: dict[str, Task] = {t.name: t for t in (
+    Task("box_carry", box_carry_keyframes, box_carry_success, ("left", "right")),
+    Task("cup_insertion", cup_insertion_keyframes, cup_insertion_success, ("right",)),
+)}

@@ -1,10 +1,10 @@
 """Teleoperation scores over a simulation log (ROBOT.md §5 "Metrics", SPEC §6 evaluation).
 
-The log is the shared teleop contract: a mapping of numpy arrays sampled at every physics step
-(``t (N,)`` s; per arm ``a``: ``a/pos_target``, ``a/pos_ik``, ``a/pos_actual`` (N, 3) m,
-``a/quat_target``, ``a/quat_actual`` (N, 4) wxyz, ``a/hand_target``, ``a/hand_actual`` (N, 12) rad),
-per control frame (``frame_t (F,)``, ``a/frame_pos_target (F, 3)``, ``a/frame_compute_s (F,)``,
-``a/frame_hold (F,)``) and ``counts/<name>`` clamp counters. Every error and latency score ignores
+The log is a :class:`~handkit.teleop.simlog.SimLog`: arrays sampled at every physics step
+(``t (N,)`` s; per arm: ``pos_target``, ``pos_ik``, ``pos_actual`` (N, 3) m, ``quat_target``,
+``quat_actual`` (N, 4) wxyz, ``hand_target``, ``hand_actual`` (N, 12) rad), per control frame
+(``frame_t (F,)``, ``frame_pos_target (F, 3)``, ``frame_compute_s (F,)``, ``frame_hold (F,)``)
+and the clamp ``counts``. Every error and latency score ignores
 the first ``warmup_s`` seconds; the hand coverage counts every control frame (a hand lost during the
 warm-up is still a lost hand). Distances are reported in mm, angles in degrees, times in ms unless
 the key says otherwise.
@@ -24,34 +24,14 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from handkit.teleop.simlog import SimLog, as_sim_log
+
 #: Seconds at the start of a run left out of every score (ROBOT.md §5: 1 s warm-up).
 WARMUP_S = 1.0
 #: Candidate latencies, s: 0-500 ms in 2 ms steps (ROBOT.md §5, metric 2).
 LATENCY_GRID_S = np.arange(0, 501, 2) / 1000.0
 #: A finger target change at least this large between two physics steps is a step (rad).
 FINGER_STEP_RAD = 0.1
-ARMS = ("left", "right")
-
-
-def _array(log: Mapping[str, np.ndarray], key: str, shape: tuple[int | None, ...]) -> np.ndarray:
-    """``log[key]`` as float64, checked against ``shape`` (None = any size); raises naming the key."""
-    if key not in log:
-        raise KeyError(f"simulation log: missing key {key!r}")
-    a = np.asarray(log[key], dtype=np.float64)
-    if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"simulation log: {key!r} has shape {a.shape}, expected {want}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"simulation log: {key!r} contains non-finite values")
-    return a
-
-
-def log_arms(log: Mapping[str, np.ndarray]) -> list[str]:
-    """Arms present in the log (``"left"`` / ``"right"``), in :data:`ARMS` order."""
-    arms = [a for a in ARMS if f"{a}/pos_target" in log]
-    if not arms:
-        raise KeyError(f"simulation log: no arm found (expected '<arm>/pos_target' for an arm in {ARMS})")
-    return arms
 
 
 def after_warmup(t: np.ndarray, warmup_s: float, start: float | None = None) -> np.ndarray:
@@ -101,27 +81,26 @@ def check_scoreable(n_frames: int, frame_rate: float, warmup_s: float = WARMUP_S
         )
 
 
-def hand_coverage(log: Mapping[str, np.ndarray], arm: str) -> dict[str, float | int]:
+def hand_coverage(log: SimLog, arm: str) -> dict[str, float | int]:
     """Over every control frame of the run (warm-up included): ``frames``, ``hands_tracked`` (frames
     whose command came from a usable pilot hand), ``hands_missed`` (frames the arm held: no hand,
     a NaN / low-score / degenerate hand, or no command) and ``coverage`` = tracked / frames."""
-    frame_t = _array(log, "frame_t", (None,))
-    hold = _array(log, f"{arm}/frame_hold", (frame_t.size,)) > 0.5
-    frames, missed = int(frame_t.size), int(hold.sum())
+    hold = log.arms[arm].frame_hold
+    if hold is None:
+        raise KeyError(f"simulation log: missing key {f'{arm}/frame_hold'!r}")
+    frames, missed = int(log.frame_t.size), int((hold > 0.5).sum())
     return {"frames": frames, "hands_tracked": frames - missed, "hands_missed": missed,
             "coverage": (frames - missed) / frames if frames else 0.0}
 
 
-def _actual_at_frames(log: Mapping[str, np.ndarray], arm: str) -> tuple[np.ndarray, np.ndarray]:
+def _actual_at_frames(log: SimLog, arm: str) -> tuple[np.ndarray, np.ndarray]:
     """(frame_t (F,), actual TCP (F, 3) m at the control frame times, linearly interpolated)."""
-    t = _array(log, "t", (None,))
-    frame_t = _array(log, "frame_t", (None,))
-    actual = _array(log, f"{arm}/pos_actual", (t.size, 3))
-    return frame_t, np.stack([np.interp(frame_t, t, actual[:, k]) for k in range(3)], -1)
+    actual = log.arms[arm].pos_actual
+    return log.frame_t, np.stack([np.interp(log.frame_t, log.t, actual[:, k]) for k in range(3)], -1)
 
 
 def tracking_error(
-    log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S, ideal_pos: np.ndarray | None = None
+    log: SimLog, arm: str, warmup_s: float = WARMUP_S, ideal_pos: np.ndarray | None = None
 ) -> dict[str, float]:
     """EE tracking error of one arm after warm-up, mm (ROBOT.md §5, metric 1), split into parts.
 
@@ -131,37 +110,27 @@ def tracking_error(
     TCP at the control frame times (end to end from the pilot's hand). Keys
     ``<part>_<mean|rms|max>_mm``.
     """
-    t = _array(log, "t", (None,))
-    n = t.size
+    t, a = log.t, log.arms[arm]
     keep = after_warmup(t, warmup_s)
-    target = _array(log, f"{arm}/pos_target", (n, 3))[keep]
-    ik = _array(log, f"{arm}/pos_ik", (n, 3))[keep]
-    actual = _array(log, f"{arm}/pos_actual", (n, 3))[keep]
+    target, ik, actual = a.pos_target[keep], a.pos_ik[keep], a.pos_actual[keep]
     parts = {"track": (target, actual), "ik": (target, ik), "servo": (ik, actual)}
     if ideal_pos is not None:
-        frame_t = _array(log, "frame_t", (None,))
-        frame_target = _array(log, f"{arm}/frame_pos_target", (frame_t.size, 3))
+        frame_target = a.frame_pos_target
         ideal_pos = np.asarray(ideal_pos, dtype=np.float64)
         if ideal_pos.shape != frame_target.shape:
             raise ValueError(
                 f"ideal_pos[{arm!r}]: shape {ideal_pos.shape}, expected {frame_target.shape} (one row per frame_t)"
             )
-        frame_keep = after_warmup(frame_t, warmup_s, start=t[0])
+        frame_keep = after_warmup(log.frame_t, warmup_s, start=t[0])
         parts["mapping"] = (ideal_pos[frame_keep], frame_target[frame_keep])
         parts["e2e"] = (ideal_pos[frame_keep], _actual_at_frames(log, arm)[1][frame_keep])
     return {f"{part}_{k}_mm": v for part, (a, b) in parts.items() for k, v in distance_stats_mm(a, b).items()}
 
 
-def orientation_error(
-    log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S
-) -> dict[str, float]:
+def orientation_error(log: SimLog, arm: str, warmup_s: float = WARMUP_S) -> dict[str, float]:
     """Geodesic angle between target and actual TCP quaternions after warm-up: mean / RMS / max, degrees."""
-    t = _array(log, "t", (None,))
-    keep = after_warmup(t, warmup_s)
-    ang = quat_angle_deg(
-        _array(log, f"{arm}/quat_target", (t.size, 4))[keep],
-        _array(log, f"{arm}/quat_actual", (t.size, 4))[keep],
-    )
+    keep = after_warmup(log.t, warmup_s)
+    ang = quat_angle_deg(log.arms[arm].quat_target[keep], log.arms[arm].quat_actual[keep])
     return {
         "ori_mean_deg": float(ang.mean()),
         "ori_rms_deg": float(np.sqrt(np.mean(ang**2))),
@@ -199,21 +168,13 @@ def best_fit_latency(
     return float(grid_s[best]), float(cost[best])
 
 
-def latency(log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S) -> dict[str, float]:
+def latency(log: SimLog, arm: str, warmup_s: float = WARMUP_S) -> dict[str, float]:
     """Best-fit target -> actual time shift of one arm (ms) and the residual after it (mm)."""
-    t = _array(log, "t", (None,))
-    lag, residual = best_fit_latency(
-        t,
-        _array(log, f"{arm}/pos_target", (t.size, 3)),
-        _array(log, f"{arm}/pos_actual", (t.size, 3)),
-        warmup_s,
-    )
+    lag, residual = best_fit_latency(log.t, log.arms[arm].pos_target, log.arms[arm].pos_actual, warmup_s)
     return {"latency_ms": lag * 1000.0, "latency_residual_mm": residual * 1000.0}
 
 
-def e2e_latency(
-    log: Mapping[str, np.ndarray], arm: str, ideal_pos: np.ndarray, warmup_s: float = WARMUP_S
-) -> dict[str, float]:
+def e2e_latency(log: SimLog, arm: str, ideal_pos: np.ndarray, warmup_s: float = WARMUP_S) -> dict[str, float]:
     """Best-fit shift (ms) from the pilot's ideal path ``ideal_pos`` (F, 3) m at the control frames
     to the actual TCP there, and the residual after it (mm): the end-to-end delay."""
     frame_t, actual = _actual_at_frames(log, arm)
@@ -261,7 +222,7 @@ def step_t90(
 
 
 def finger_error(
-    log: Mapping[str, np.ndarray], arm: str, warmup_s: float = WARMUP_S, min_step: float = FINGER_STEP_RAD
+    log: SimLog, arm: str, warmup_s: float = WARMUP_S, min_step: float = FINGER_STEP_RAD
 ) -> dict[str, float]:
     """Finger joint tracking of one arm's hand: mean |q_cmd - q_ach| per joint after warm-up (rad)
     and t90 of the target steps after warm-up over all 12 joints (ms, over the steps that reach 90%).
@@ -269,10 +230,9 @@ def finger_error(
     Keys ``finger_err_rad`` (mean over joints), ``finger_err_rad_jNN``, ``finger_steps``,
     ``finger_steps_settled`` and, when a step settled, ``finger_t90_{mean,max}_ms``.
     """
-    t = _array(log, "t", (None,))
+    t = log.t
     keep = after_warmup(t, warmup_s)
-    q_cmd = _array(log, f"{arm}/hand_target", (t.size, None))
-    q_ach = _array(log, f"{arm}/hand_actual", q_cmd.shape)
+    q_cmd, q_ach = log.arms[arm].hand_target, log.arms[arm].hand_actual
     per_joint = np.abs(q_cmd[keep] - q_ach[keep]).mean(axis=0)
     out = {"finger_err_rad": float(per_joint.mean())}
     out |= {f"finger_err_rad_j{j:02d}": float(e) for j, e in enumerate(per_joint)}
@@ -289,50 +249,44 @@ def finger_error(
     return out
 
 
-def clamp_counts(log: Mapping[str, np.ndarray]) -> dict[str, int]:
-    """``counts/<name>`` scalars of the log as ints, plus ``counts/total``."""
-    counts = {}
-    for key in sorted(k for k in log if k.startswith("counts/")):
-        v = np.asarray(log[key])
-        if v.ndim != 0 or not np.issubdtype(v.dtype, np.integer):
-            raise ValueError(
-                f"simulation log: {key!r} must be a scalar int, got dtype {v.dtype} shape {v.shape}"
-            )
-        counts[key] = int(v)
+def clamp_counts(log: SimLog) -> dict[str, int]:
+    """The log's counts as ``counts/<name>`` (sorted by name), plus ``counts/total``."""
+    counts = {f"counts/{name}": int(log.counts[name]) for name in sorted(log.counts)}
     counts["counts/total"] = sum(counts.values())
     return counts
 
 
 def score_run(
-    log: Mapping[str, np.ndarray],
+    log: SimLog | Mapping[str, np.ndarray],
     warmup_s: float = WARMUP_S,
     ideal_pos: Mapping[str, np.ndarray] | None = None,
     task_result: Mapping[str, bool | int | float | str | None] | None = None,
 ) -> dict[str, float | int | bool | str | None]:
-    """All teleop scores of one run as one flat JSON-able dict.
+    """All teleop scores of one run as one flat JSON-able dict; ``log`` a :class:`SimLog` or its
+    file arrays (:meth:`SimLog.from_arrays`).
 
     Per arm ``a``: ``a/<key>`` of :func:`tracking_error`, :func:`orientation_error`,
-    :func:`latency`, :func:`finger_error`, :func:`hand_coverage` (when the log has
-    ``a/frame_hold``; with ``ideal_pos[a]`` also :func:`e2e_latency`) and
-    ``a/processing_<mean|p50|p95|max>_ms`` of ``a/frame_compute_s`` over the frames after warm-up.
+    :func:`latency`, :func:`finger_error`, :func:`hand_coverage` (when the arm has ``frame_hold``
+    flags; with ``ideal_pos[a]`` also :func:`e2e_latency`) and
+    ``a/processing_<mean|p50|p95|max>_ms`` of its ``frame_compute_s`` over the frames after warm-up.
     Over the arms: ``track_<mean|rms|max>_mm`` pooled over all arms' samples (``e2e_*_mm`` likewise
     over the arms with an ideal path, ``e2e_latency_ms`` their mean), ``latency_ms`` (mean of the
     arms), ``hands_missed`` (sum over the arms) and ``coverage`` (tracked / frames pooled over the
-    arms; from ``counts/hold_command`` + ``counts/missing_command`` for a log without per-frame hold
+    arms; from the ``hold_command`` + ``missing_command`` counts for a log without per-frame hold
     flags), ``processing_*_ms`` of the
     per-frame max over the arms (the simulator times all arms of a frame together and logs that
     time under every arm, so the max is the frame's time). ``counts/*`` from :func:`clamp_counts`; ``task_result`` (e.g.
     ``{"success": True, "time_to_success_s": 41.2}``, None for a failed task's time) merged as
     ``task/<key>``. ``ideal_pos[a]`` (F, 3) m: see :func:`tracking_error`.
     """
-    arms = log_arms(log)
+    log = as_sim_log(log)
+    arms = list(log.arms)
     ideal_pos = dict(ideal_pos or {})
     unknown = set(ideal_pos) - set(arms)
     if unknown:
         raise KeyError(f"ideal_pos: arms {sorted(unknown)} are not in the log (arms: {arms})")
-    t = _array(log, "t", (None,))
+    t, frame_t = log.t, log.frame_t
     keep = after_warmup(t, warmup_s)
-    frame_t = _array(log, "frame_t", (None,))
     frame_keep = after_warmup(frame_t, warmup_s, start=t[0])
     out: dict[str, float | int | bool | str | None] = {
         "warmup_s": float(warmup_s),
@@ -344,7 +298,7 @@ def score_run(
         scores |= (
             orientation_error(log, a, warmup_s) | latency(log, a, warmup_s) | finger_error(log, a, warmup_s)
         )
-        if f"{a}/frame_hold" in log:
+        if log.arms[a].frame_hold is not None:
             coverage.append(hand_coverage(log, a))
             scores |= coverage[-1]
         if a in ideal_pos:
@@ -353,12 +307,12 @@ def score_run(
             frame_keep_a = after_warmup(frame_t_a, warmup_s, start=t[0])
             e2e[0].append(np.asarray(ideal_pos[a], dtype=np.float64)[frame_keep_a])
             e2e[1].append(actual_a[frame_keep_a])
-        seconds = _array(log, f"{a}/frame_compute_s", (frame_t.size,))[frame_keep]
+        seconds = log.arms[a].frame_compute_s[frame_keep]
         scores |= {f"processing_{k}_ms": v for k, v in compute_time_stats_ms(seconds).items()}
         out |= {f"{a}/{k}": v for k, v in scores.items()}
         compute.append(seconds)
-        targets.append(_array(log, f"{a}/pos_target", (t.size, 3))[keep])
-        actuals.append(_array(log, f"{a}/pos_actual", (t.size, 3))[keep])
+        targets.append(log.arms[a].pos_target[keep])
+        actuals.append(log.arms[a].pos_actual[keep])
     pooled = distance_stats_mm(np.concatenate(targets), np.concatenate(actuals))
     out |= {f"track_{k}_mm": v for k, v in pooled.items()}
     out["latency_ms"] = float(np.mean([out[f"{a}/latency_ms"] for a in arms]))
@@ -369,9 +323,9 @@ def score_run(
         frames = sum(c["frames"] for c in coverage)
         out["hands_missed"] = sum(c["hands_missed"] for c in coverage)
         out["coverage"] = (frames - out["hands_missed"]) / frames if frames else 0.0
-    elif "counts/hold_command" in log and "counts/missing_command" in log:  # a log without frame_hold
+    elif "hold_command" in log.counts and "missing_command" in log.counts:  # a log without frame_hold
         frames = frame_t.size * len(arms)
-        out["hands_missed"] = int(log["counts/hold_command"]) + int(log["counts/missing_command"])
+        out["hands_missed"] = log.counts["hold_command"] + log.counts["missing_command"]
         out["coverage"] = (frames - out["hands_missed"]) / frames if frames else 0.0
     out |= {f"processing_{k}_ms": v for k, v in compute_time_stats_ms(np.max(compute, axis=0)).items()}
     out |= clamp_counts(log)

@@ -1,17 +1,16 @@
 """Servo / simulation loop: per-frame ArmCommands at 30 Hz -> IK -> arm + finger ctrl -> physics at dt 2 ms.
 
-The log follows the shared teleop contract (one row per physics step, per-frame arrays, clamp counts);
-positions in metres in the robot base frame, quaternions wxyz, joint angles in radians. Per control
-frame ``<arm>/frame_hold`` is 1 where the arm had no fresh command (the frame's command was a hold,
-i.e. the pilot's hand was missing or invalid, or the frame named no command for the arm), else 0:
-the scores' hand coverage (:func:`handkit.teleop.scoring.hand_coverage`).
+The log is a :class:`~handkit.teleop.simlog.SimLog` (one row per physics step, per-frame arrays,
+clamp counts); positions in metres in the robot base frame, quaternions wxyz, joint angles in
+radians. Per control frame an arm's ``frame_hold`` is 1 where it had no fresh command (the frame's
+command was a hold, i.e. the pilot's hand was missing or invalid, or the frame named no command for
+the arm), else 0: the scores' hand coverage (:func:`handkit.teleop.scoring.hand_coverage`).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Iterable, Mapping
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -19,6 +18,7 @@ import numpy as np
 from handkit.rotations import rotmat_to_quat
 from handkit.teleop.ik import DLSIK
 from handkit.teleop.robot.model import RobotModel
+from handkit.teleop.simlog import FRAME_FIELDS, STEP_FIELDS, ArmLog, ObjectLog, SimLog
 from handkit.teleop.types import ArmCommand
 
 FRAME_RATE = 30.0
@@ -35,7 +35,7 @@ def initial_commands(robot: RobotModel, ik: DLSIK) -> dict[str, ArmCommand]:
 
 
 def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]], ik: DLSIK | None = None,
-             frame_rate: float = FRAME_RATE) -> dict[str, np.ndarray]:
+             frame_rate: float = FRAME_RATE) -> SimLog:
     """Run the servo loop over ``frames`` (one ``{arm: ArmCommand}`` per control frame) and return the log.
 
     A missing arm (or None) holds that arm's previous target. Drawing the next frame from ``frames``
@@ -53,19 +53,11 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
     ik_pose = {a: (command[a].pos, command[a].quat) for a in robot.arms}
     hand_target = {a: robot.set_hand(data, a, command[a].hand) for a in robot.arms}
     counts = dict.fromkeys(COUNT_NAMES, 0)
-    rows: dict[str, list] = {"t": []}
+    t: list[float] = []
+    frame_t: list[float] = []
+    rows = {a: {name: [] for name in STEP_FIELDS + FRAME_FIELDS} for a in robot.arms}
     tcp_rot: dict[str, list] = {a: [] for a in robot.arms}  # (3, 3) per step, -> quat_actual at the end
-    per_frame: dict[str, list] = {"frame_t": []}
-    for a in robot.arms:
-        for key in ("pos_target", "pos_ik", "pos_actual", "quat_target", "quat_ik", "quat_actual",
-                    "hand_target", "hand_actual", "arm_q_target", "arm_q_actual"):
-            rows[f"{a}/{key}"] = []
-        per_frame[f"{a}/frame_pos_target"] = []
-        per_frame[f"{a}/frame_compute_s"] = []
-        per_frame[f"{a}/frame_hold"] = []
-    for o in robot.objects:
-        rows[f"objects/{o}/pos"] = []
-        rows[f"objects/{o}/quat"] = []
+    objects = {o: ([], []) for o in robot.objects}  # (pos, quat) per step
     iterator = iter(frames)
     k = 0
     while True:
@@ -96,48 +88,39 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
         for a in robot.arms:
             data.ctrl[robot.arm_actuators[a]] = q_ik[a]
             hand_target[a] = robot.set_hand(data, a, command[a].hand)
-            per_frame[f"{a}/frame_pos_target"].append(command[a].pos)
-            per_frame[f"{a}/frame_compute_s"].append(compute)
-            per_frame[f"{a}/frame_hold"].append(float(held[a]))
-        per_frame["frame_t"].append(data.time)
+            rows[a]["frame_pos_target"].append(command[a].pos)
+            rows[a]["frame_compute_s"].append(compute)
+            rows[a]["frame_hold"].append(float(held[a]))
+        frame_t.append(data.time)
         n_steps = round((k + 1) * frame_dt / dt) - round(k * frame_dt / dt)
         for _ in range(n_steps):
             mujoco.mj_step(model, data)
-            rows["t"].append(data.time)
+            t.append(data.time)
             for a in robot.arms:
-                site = robot.tcp_site[a]
-                rows[f"{a}/pos_target"].append(command[a].pos)
-                rows[f"{a}/quat_target"].append(command[a].quat)
-                rows[f"{a}/pos_ik"].append(ik_pose[a][0])
-                rows[f"{a}/quat_ik"].append(ik_pose[a][1])
-                rows[f"{a}/pos_actual"].append(data.site_xpos[site].copy())
+                site, row = robot.tcp_site[a], rows[a]
+                row["pos_target"].append(command[a].pos)
+                row["quat_target"].append(command[a].quat)
+                row["pos_ik"].append(ik_pose[a][0])
+                row["quat_ik"].append(ik_pose[a][1])
+                row["pos_actual"].append(data.site_xpos[site].copy())
                 tcp_rot[a].append(data.site_xmat[site].reshape(3, 3).copy())
-                rows[f"{a}/hand_target"].append(hand_target[a])
-                rows[f"{a}/hand_actual"].append(data.qpos[robot.hand_qpos[a]].copy())
-                rows[f"{a}/arm_q_target"].append(q_ik[a])
-                rows[f"{a}/arm_q_actual"].append(data.qpos[robot.arm_qpos[a]].copy())
+                row["hand_target"].append(hand_target[a])
+                row["hand_actual"].append(data.qpos[robot.hand_qpos[a]].copy())
+                row["arm_q_target"].append(q_ik[a])
+                row["arm_q_actual"].append(data.qpos[robot.arm_qpos[a]].copy())
             for o, body in robot.objects.items():
-                rows[f"objects/{o}/pos"].append(data.xpos[body].copy())
-                rows[f"objects/{o}/quat"].append(data.xquat[body].copy())
+                objects[o][0].append(data.xpos[body].copy())
+                objects[o][1].append(data.xquat[body].copy())
         k += 1
     if k == 0:
         raise ValueError("simulate: frames is empty")
     for a in robot.arms:
-        rows[f"{a}/quat_actual"] = rotmat_to_quat(np.asarray(tcp_rot[a]).reshape(-1, 3, 3))
-    log = {key: np.asarray(value, dtype=np.float64) for key, value in {**rows, **per_frame}.items()}
-    log.update({f"counts/{name}": np.int64(value) for name, value in counts.items()})
-    return log
-
-
-def save_log(log: Mapping[str, np.ndarray], path: str | Path) -> Path:
-    """Write a simulation log with ``np.savez_compressed`` (keys kept, '/' included)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, **log)
-    return path
-
-
-def load_log(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a log written by :func:`save_log`."""
-    with np.load(path) as f:
-        return {key: f[key] for key in f.files}
+        rows[a]["quat_actual"] = rotmat_to_quat(np.asarray(tcp_rot[a]).reshape(-1, 3, 3))
+    f64 = lambda value: np.asarray(value, dtype=np.float64)
+    return SimLog(
+        t=f64(t),
+        frame_t=f64(frame_t),
+        arms={a: ArmLog(**{name: f64(value) for name, value in rows[a].items()}) for a in robot.arms},
+        objects={o: ObjectLog(f64(pos), f64(quat)) for o, (pos, quat) in objects.items()},
+        counts=counts,
+    )

@@ -12,7 +12,7 @@ from torch import nn
 
 from handkit.alignment import normalize_root_relative
 from handkit.cli.teleop import teleop
-from handkit.data.codecs import to_heatmap_coords
+from handkit.codecs.heatmap import to_heatmap_coords
 from handkit.data.transforms import square_crop_affine, warp_points
 from handkit.hand.shape import FOREARM_STUB, WRIST_RADIUS
 from handkit.render import project
@@ -55,7 +55,7 @@ def test_render_sequence_shows_both_hands_with_depth(sequence):
     for i, recs in enumerate(sequence.truth):
         for rec in recs:
             box = sequence.boxes[rec.side][i]
-            uv = project(rec.joints_abs, sequence.K)
+            uv = project(rec.kp3d, sequence.K)
             assert (uv >= box[:2] - 2).all() and (uv <= box[2:] + 2).all()  # the joints lie in the mask box
             z = CL.depth_at(sequence.depth[i], project(rec.wrist, sequence.K), 5,
                             CL.nearest_surface_mm(sequence.depth[i], box), 100.0)
@@ -76,7 +76,7 @@ class OracleNet(nn.Module):
         heat = torch.zeros(n, 21, s, s)
         for k, (x, y) in enumerate(np.rint(self.wrist_hm[self.used: self.used + n]).astype(int)):
             heat[k, 0, y, x] = 1.0
-        out = {"heatmaps": [heat], "joints3d": self.joints[self.used: self.used + n]}
+        out = {"heatmaps": [heat], "kp3d_norm": self.joints[self.used: self.used + n]}
         self.used += n
         return out
 
@@ -88,7 +88,7 @@ def test_perception_path_recovers_the_truth_with_an_oracle_network(sequence):
         for rec in recs:
             affine = square_crop_affine(sequence.boxes[rec.side][i], est.input_size, est.crop_enlarge)
             uv = warp_points(affine, project(rec.wrist, sequence.K)[None])[0]
-            kp3d = rec.joints_abs.copy()
+            kp3d = rec.kp3d.copy()
             if rec.side == "left":  # the network sees left hands mirrored into right hands
                 uv[0] = est.input_size - 1 - uv[0]
                 kp3d[:, 0] *= -1
@@ -170,7 +170,8 @@ def test_crafted_checkpoint_is_refused_and_runs_nothing(tmp_path):
 def test_a_real_lightning_checkpoint_loads_with_weights_only(tmp_path):
     from omegaconf import OmegaConf
 
-    from handkit.cli.common import build, build_trainer
+    from handkit.cli.common import build_trainer
+    from handkit.config import build
     from handkit.data.synth import generate_dataset
 
     data = generate_dataset(tmp_path / "crops", n=12, seed=3, kind="crops", image_size=64, progress=False)

@@ -47,7 +47,7 @@ def test_move_pilot_maps_to_the_reference_path(shape):
     np.testing.assert_allclose(outs[-1]["left"].quat, [1, 0, 0, 0], atol=1e-12)  # orientation held
     assert all(v == 0 for v in counts.values())
     # realistic hands: the gesture preset's bone lengths
-    bones = np.linalg.norm(bone_vectors(frames[40][0].joints), axis=-1)
+    bones = np.linalg.norm(bone_vectors(frames[40][0].kp3d_rel), axis=-1)
     np.testing.assert_allclose(
         bones, np.linalg.norm(bone_vectors(forward_kinematics(GESTURES["C"])[0]), axis=-1)
     )
@@ -59,7 +59,7 @@ def test_noise_and_jitter_are_seeded():
     noisy = move_pilot("circle", cfg, duration_s=2.0, noise_mm=2.0, seed=3)
     again = move_pilot("circle", cfg, duration_s=2.0, noise_mm=2.0, seed=3)
     other = move_pilot("circle", cfg, duration_s=2.0, noise_mm=2.0, seed=4)
-    abs_ = lambda fr: np.stack([r.joints_abs for f in fr for r in f])
+    abs_ = lambda fr: np.stack([r.kp3d for f in fr for r in f])
     np.testing.assert_array_equal(abs_(noisy), abs_(again))
     assert not np.array_equal(abs_(noisy), abs_(other))
     assert np.std(abs_(noisy) - abs_(clean)) == pytest.approx(2.0, rel=0.05)
@@ -93,7 +93,7 @@ def test_dropouts_and_swaps():
     clean = move_pilot("circle", cfg, duration_s=3.0)
     assert [r.side for r in clean[75]] == ["left", "right"]
     assert [r.side for r in frames[75]] == ["right", "left"]  # t = 2.5: the same hands, labels swapped
-    np.testing.assert_array_equal(frames[75][0].joints, clean[75][0].joints)
+    np.testing.assert_array_equal(frames[75][0].kp3d_rel, clean[75][0].kp3d_rel)
     _, outs, counts = robot_path(frames, cfg)
     assert counts["hand_nan"] == 15 and counts["hand_missing"] == 2 * 6
     assert outs[40]["left"].hold and not outs[40]["right"].hold

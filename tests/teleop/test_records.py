@@ -24,7 +24,7 @@ from handkit.pipeline.records import (
     RECORD_SCHEMA_VERSION,
     HandRecord,
     read_records,
-    record_from_joints,
+    record_from_kp3d,
     records_from_dataset,
     write_records,
 )
@@ -36,25 +36,25 @@ def joints_at(wrist, side="right", gesture="5"):
 
 
 def stream():
-    a = record_from_joints(0, 0.0, "right", joints_at([10, 20, 500]), score=0.9, gesture="5")
-    b = record_from_joints(0, 0.0, "left", joints_at([-10, 20, 500], "left"), score=0.8)
+    a = record_from_kp3d(0, 0.0, "right", joints_at([10, 20, 500]), score=0.9, gesture="5")
+    b = record_from_kp3d(0, 0.0, "left", joints_at([-10, 20, 500], "left"), score=0.8)
     nan = HandRecord(
         2, 2 / 30, "right", float("nan"), np.full((21, 3), np.nan), np.full(3, np.nan), np.full(4, np.nan)
     )
     return [[a, b], [], [nan]]
 
 
-def test_record_from_joints_is_root_relative_with_the_palm_quaternion():
+def test_record_from_kp3d_is_root_relative_with_the_palm_quaternion():
     j = joints_at([10, 20, 500], gesture="C")
-    rec = record_from_joints(3, 0.1, "right", j)
+    rec = record_from_kp3d(3, 0.1, "right", j)
     np.testing.assert_array_equal(rec.wrist, [10, 20, 500])
-    np.testing.assert_array_equal(rec.joints[0], 0.0)
-    np.testing.assert_allclose(rec.joints_abs, j)
+    np.testing.assert_array_equal(rec.kp3d_rel[0], 0.0)
+    np.testing.assert_allclose(rec.kp3d, j)
     np.testing.assert_allclose(quat_to_rotmat(rec.quat), palm_frame(j, "right"), atol=1e-12)
     assert rec.is_finite and rec.gesture is None
     with pytest.raises(ValueError, match="HandRecord.side"):
-        HandRecord(0, 0.0, "unknown", 1.0, rec.joints, rec.wrist, rec.quat)
-    with pytest.raises(ValueError, match="HandRecord.joints"):
+        HandRecord(0, 0.0, "unknown", 1.0, rec.kp3d_rel, rec.wrist, rec.quat)
+    with pytest.raises(ValueError, match="HandRecord.kp3d_rel"):
         HandRecord(0, 0.0, "right", 1.0, np.zeros((20, 3)), np.zeros(3), np.r_[1.0, 0, 0, 0])
 
 
@@ -67,7 +67,7 @@ def test_write_read_round_trip(tmp_path):
     head, frames = read_records(path)
     assert head["source"] == "test" and [len(f) for f in frames] == [2, 0, 1]
     for got, want in zip(frames[0], stream()[0]):
-        np.testing.assert_array_equal(got.joints, want.joints)
+        np.testing.assert_array_equal(got.kp3d_rel, want.kp3d_rel)
         np.testing.assert_array_equal(got.quat, want.quat)
         assert (got.side, got.score, got.gesture, got.t) == (want.side, want.score, want.gesture, want.t)
     assert not frames[2][0].is_finite and np.isnan(frames[2][0].score)
@@ -88,7 +88,7 @@ def test_failed_write_keeps_the_old_file(tmp_path):
     [
         (lambda o: o.pop("score"), r":3: missing field 'score'"),
         (lambda o: o.update(side="middle"), r":3: field 'side'"),
-        (lambda o: o.update(joints=o["joints"][:20]), r":3: field 'joints': expected shape \(21, 3\)"),
+        (lambda o: o.update(kp3d_rel=o["kp3d_rel"][:20]), r":3: field 'kp3d_rel': expected shape \(21, 3\)"),
         (lambda o: o.update(quat=[1, 0, 0, "x"]), r":3: field 'quat': values must be numbers"),
         (lambda o: o.update(frame=-1), r":3: field 'frame'"),
         (lambda o: o.update(extra=1), r":3: unknown field 'extra'"),
@@ -102,6 +102,26 @@ def test_validation_names_line_and_field(tmp_path, edit, match):
     lines[2] = json.dumps(obj)
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(ValueError, match=match):
+        read_records(path)
+
+
+def test_version_1_0_files_with_the_joints_field_still_read(tmp_path):
+    path = write_records(tmp_path / "s.jsonl", stream(), source="test")
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    assert lines[0]["version"] == "1.1" and "kp3d_rel" in lines[1] and "joints" not in lines[1]
+    old = [lines[0] | {"version": "1.0"}] + [{("joints" if k == "kp3d_rel" else k): v for k, v in o.items()}
+                                             for o in lines[1:]]
+    path.write_text("".join(json.dumps(o) + "\n" for o in old))
+    _, frames = read_records(path)
+    for got, want in zip(frames[0], stream()[0]):
+        np.testing.assert_array_equal(got.kp3d_rel, want.kp3d_rel)
+        np.testing.assert_allclose(got.kp3d, want.kp3d)
+    old[1]["joints"] = old[1]["joints"][:20]
+    path.write_text("".join(json.dumps(o) + "\n" for o in old))
+    with pytest.raises(ValueError, match=r":2: field 'joints': expected shape"):  # named as the file names it
+        read_records(path)
+    path.write_text("".join(json.dumps(o) + "\n" for o in lines[:1] + old[1:]))
+    with pytest.raises(ValueError, match=r":2: missing field 'kp3d_rel'"):  # a 1.1 file has no 'joints'
         read_records(path)
 
 
@@ -167,13 +187,13 @@ def test_records_from_dataset(tmp_path):
     assert [f[0].t for f in frames] == [0.0, 0.1, 0.2]
     np.testing.assert_allclose([f[0].wrist[0] for f in frames], [0.0, 10.0, 20.0])
     assert frames[1][0].gesture == "C" and frames[1][0].side == "right"
-    np.testing.assert_allclose(frames[0][0].joints, joints_at([0, 0, 0]), atol=1e-4)  # stored as float32
+    np.testing.assert_allclose(frames[0][0].kp3d_rel, joints_at([0, 0, 0]), atol=1e-4)  # stored as float32
 
 
 # --------------------------------------------------------------------------- stream timing
 def timed_stream(n=5, fps=30.0, t0=0.0):
     """n frames, one right hand each, at the nominal times t0 + i / fps."""
-    return [[record_from_joints(i, t0 + i / fps, "right", joints_at([i, 0, 500]))] for i in range(n)]
+    return [[record_from_kp3d(i, t0 + i / fps, "right", joints_at([i, 0, 500]))] for i in range(n)]
 
 
 def edit_line(path, lineno, **fields):
@@ -205,8 +225,8 @@ def test_absurd_or_inconsistent_timing_is_refused_naming_file_and_line(tmp_path,
 
 
 def test_records_of_one_frame_share_its_time(tmp_path):
-    a = record_from_joints(0, 0.0, "right", joints_at([0, 0, 500]))
-    b = record_from_joints(0, 0.01, "left", joints_at([0, 0, 500], "left"))
+    a = record_from_kp3d(0, 0.0, "right", joints_at([0, 0, 500]))
+    b = record_from_kp3d(0, 0.01, "left", joints_at([0, 0, 500], "left"))
     path = write_records(tmp_path / "s.jsonl", [[a, a]])
     edit_line(path, 3, side="left", t=0.01)
     with pytest.raises(ValueError, match=r":3: t = 0.01 s, but an earlier record of frame 0 has t = 0.0 s"):
@@ -234,7 +254,7 @@ def test_jitter_within_half_a_frame_is_accepted_and_the_header_sets_the_rate(tmp
 
 
 def test_the_bounds_are_named_constants_and_overridable(tmp_path):
-    long = [[]] * 10 + [[record_from_joints(10, 10 / 30, "right", joints_at([0, 0, 500]))]]
+    long = [[]] * 10 + [[record_from_kp3d(10, 10 / 30, "right", joints_at([0, 0, 500]))]]
     path = write_records(tmp_path / "s.jsonl", long)
     assert len(read_records(path)[1]) == 11
     with pytest.raises(ValueError, match=r"MAX_RECORD_GAP_S / max_gap_s"):

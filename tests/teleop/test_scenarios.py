@@ -76,4 +76,4 @@ def test_cup_insertion_fails_when_commands_stop_after_lift():
     log = simulate(robot, cut, ik=ik)
     result = S.cup_insertion_success(log)
     assert not result.success and result.details["final_offset_m"] > 0.1
-    assert int(log["counts/missing_command"]) == 2 * (len(frames) - int(5.4 * 30))
+    assert log.counts["missing_command"] == 2 * (len(frames) - int(5.4 * 30))

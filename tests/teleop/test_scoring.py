@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from handkit.teleop import scoring
+from handkit.teleop.simlog import SimLog
 
 DT = 0.002  # physics step, s
 FRAME_DT = 1.0 / 30.0
@@ -22,7 +23,7 @@ def circle(t: np.ndarray) -> np.ndarray:
 
 
 def make_log(duration: float = 3.0, delay: float = 0.0, arms=("left", "right")) -> dict[str, np.ndarray]:
-    """A log of the contract where every arm tracks the circle exactly, ``delay`` s late."""
+    """The file arrays of a log where every arm tracks the circle exactly, ``delay`` s late."""
     t = np.arange(round(duration / DT)) * DT
     frame_t = np.arange(math.ceil(duration / FRAME_DT)) * FRAME_DT
     quat = np.tile([1.0, 0.0, 0.0, 0.0], (t.size, 1))
@@ -53,12 +54,12 @@ def make_log(duration: float = 3.0, delay: float = 0.0, arms=("left", "right")) 
 @pytest.mark.parametrize("delay", [0.0, 0.100, 0.037])
 def test_latency_recovers_known_delay(delay):
     log = make_log(delay=delay)
-    lat = scoring.latency(log, "right")
+    lat = scoring.latency(SimLog.from_arrays(log), "right")
     assert abs(lat["latency_ms"] - delay * 1000) <= 2.0
     # 37 ms lies between grid points: the best grid point is 1 ms off, 0.314 m/s * 1 ms = 0.31 mm residual
     assert lat["latency_residual_mm"] == pytest.approx(0.0 if delay != 0.037 else 0.314, abs=0.02)
     # without the shift the error is the chord of the delay: 2 r sin(pi delay / T)
-    track = scoring.tracking_error(log, "right")
+    track = scoring.tracking_error(SimLog.from_arrays(log), "right")
     assert track["track_mean_mm"] == pytest.approx(
         2000 * RADIUS * math.sin(math.pi * delay / PERIOD), rel=1e-6, abs=1e-9
     )
@@ -68,11 +69,11 @@ def test_constant_offset_gives_equal_mean_rms_max_and_warmup_is_excluded():
     log = make_log()
     log["right/pos_actual"] = log["right/pos_target"] + [0.003, 0.004, 0.0]  # 5 mm
     log["right/pos_actual"][: round(0.5 / DT)] += 1.0  # a 1 m error inside the 1 s warm-up
-    e = scoring.tracking_error(log, "right")
+    e = scoring.tracking_error(SimLog.from_arrays(log), "right")
     assert e["track_mean_mm"] == pytest.approx(5.0, abs=1e-9)
     assert e["track_rms_mm"] == pytest.approx(5.0, abs=1e-9)
     assert e["track_max_mm"] == pytest.approx(5.0, abs=1e-9)
-    assert scoring.tracking_error(log, "right", warmup_s=0.0)["track_max_mm"] > 900
+    assert scoring.tracking_error(SimLog.from_arrays(log), "right", warmup_s=0.0)["track_max_mm"] > 900
 
 
 def test_ik_residual_servo_and_mapping_split():
@@ -80,13 +81,13 @@ def test_ik_residual_servo_and_mapping_split():
     log["right/pos_ik"] = log["right/pos_target"] + [0.002, 0.0, 0.0]  # IK residual 2 mm
     log["right/pos_actual"] = log["right/pos_ik"] + [0.0, 0.003, 0.0]  # servo error 3 mm
     ideal = log["right/frame_pos_target"] + [0.0, 0.0, 0.001]  # mapping error 1 mm
-    e = scoring.tracking_error(log, "right", ideal_pos=ideal)
+    e = scoring.tracking_error(SimLog.from_arrays(log), "right", ideal_pos=ideal)
     assert e["ik_mean_mm"] == pytest.approx(2.0) and e["ik_max_mm"] == pytest.approx(2.0)
     assert e["servo_rms_mm"] == pytest.approx(3.0)
     assert e["track_mean_mm"] == pytest.approx(math.sqrt(13.0))
     assert e["mapping_mean_mm"] == pytest.approx(1.0) and e["mapping_max_mm"] == pytest.approx(1.0)
     with pytest.raises(ValueError, match=r"ideal_pos\['right'\]"):
-        scoring.tracking_error(log, "right", ideal_pos=ideal[:-1])
+        scoring.tracking_error(SimLog.from_arrays(log), "right", ideal_pos=ideal[:-1])
 
 
 def test_orientation_error_of_known_rotation():
@@ -96,7 +97,7 @@ def test_orientation_error_of_known_rotation():
     q = np.concatenate([[np.cos(half)], np.sin(half) * axis])
     log["right/quat_actual"] = np.tile(q, (log["t"].size, 1))
     log["right/quat_actual"][::2] *= -1  # q and -q are the same rotation
-    o = scoring.orientation_error(log, "right")
+    o = scoring.orientation_error(SimLog.from_arrays(log), "right")
     assert o["ori_mean_deg"] == pytest.approx(30.0, abs=1e-9)
     assert o["ori_max_deg"] == pytest.approx(30.0, abs=1e-9)
     tiny = np.array([np.cos(5e-7), np.sin(5e-7), 0.0, 0.0])  # 1e-6 rad
@@ -113,7 +114,7 @@ def test_t90_of_first_order_step_response():
     log["right/hand_target"][:, 3] = q_cmd
     log["right/hand_actual"][:, 3] = q_ach
     log["right/hand_target"][i:, 7] = 1.5  # a step the joint never follows
-    f = scoring.finger_error(log, "right")
+    f = scoring.finger_error(SimLog.from_arrays(log), "right")
     assert f["finger_steps"] == 2 and f["finger_steps_settled"] == 1
     assert f["finger_t90_mean_ms"] == pytest.approx(tau * math.log(10) * 1000, abs=0.05)
     assert f["finger_err_rad_j00"] == 0.0
@@ -131,7 +132,7 @@ def test_score_run_is_flat_json_and_pools_arms():
     log["left/frame_compute_s"] = np.where(
         frame_t < 1.0, 0.05, np.where(np.arange(frame_t.size) % 2, 1e-4, 3e-4)
     )
-    s = scoring.score_run(log, task_result={"success": True, "time_to_success_s": 41.5})
+    s = scoring.score_run(SimLog.from_arrays(log), task_result={"success": True, "time_to_success_s": 41.5})
     json.dumps(s, allow_nan=False)
     assert all(isinstance(v, (bool, int, float, str)) for v in s.values())
     assert s["left/track_mean_mm"] == pytest.approx(2.0)
@@ -159,13 +160,13 @@ def test_bad_logs_raise_naming_the_key():
     with pytest.raises(ValueError, match=r"right/pos_actual.*expected \(1500, 3\)"):
         scoring.score_run(log)
     with pytest.raises(ValueError, match="warm-up"):
-        scoring.latency(make_log(duration=1.2), "right")
+        scoring.latency(SimLog.from_arrays(make_log(duration=1.2)), "right")
     with pytest.raises(KeyError, match="ideal_pos"):
         scoring.score_run(make_log(arms=("right",)), ideal_pos={"left": np.zeros((3, 3))})
     log = make_log(arms=("right",))
     log["counts/joint_velocity_clamped"] = np.array(2.5)
     with pytest.raises(ValueError, match="counts/joint_velocity_clamped"):
-        scoring.clamp_counts(log)
+        SimLog.from_arrays(log)
 
 
 def test_hand_coverage_end_to_end_error_and_minimum_length():
@@ -174,7 +175,7 @@ def test_hand_coverage_end_to_end_error_and_minimum_length():
     log["left/frame_hold"] = np.zeros(frames)
     log["right/frame_hold"] = (np.arange(frames) < 30).astype(float)  # the first second without a right hand
     ideal = {a: log[f"{a}/frame_pos_target"] for a in ("left", "right")}
-    m = scoring.score_run(log, ideal_pos=ideal)
+    m = scoring.score_run(SimLog.from_arrays(log), ideal_pos=ideal)
     assert m["left/coverage"] == 1.0 and m["right/hands_missed"] == 30 and m["right/frames"] == frames
     assert m["hands_missed"] == 30 and m["coverage"] == pytest.approx(1 - 30 / (2 * frames))
     # the pilot's path vs the robot, at the same instants: the chord of the 100 ms lag, and its shift
@@ -183,6 +184,8 @@ def test_hand_coverage_end_to_end_error_and_minimum_length():
     assert m["track_mean_mm"] == pytest.approx(m["e2e_mean_mm"], rel=1e-2)  # the command is the ideal path here
     del log["left/frame_hold"], log["right/frame_hold"]
     assert "coverage" not in scoring.score_run(log)  # no hold flags, no hold counters: not guessed
+    with pytest.raises(KeyError, match="left/frame_hold"):
+        scoring.hand_coverage(SimLog.from_arrays(log), "left")
     assert scoring.min_frames_to_score(30.0, 1.0) == 47
     with pytest.raises(ValueError, match=r"pilot=x holds 46 frame\(s\) .* needs at least 47"):
         scoring.check_scoreable(46, 30.0, 1.0, "pilot=x")

@@ -19,7 +19,7 @@ from handkit.pipeline.records import record_to_dict, write_records
 from handkit.teleop.mapping import MappingConfig
 from handkit.teleop.pilots import move_pilot
 from handkit.teleop.robot.baxter import ARM_KP
-from handkit.teleop.sim import load_log
+from handkit.teleop.simlog import SimLog
 from tests.conftest import compose_config
 
 
@@ -85,9 +85,9 @@ def test_recorded_stream_drives_the_robot_like_the_live_pilot(tmp_path):
     live, live_dir = run(tmp_path, "live", "scenario=figure8", "scenario.duration_s=2", "pilot.noise_mm=1.0",
                          "seed=4")
     assert recorded["pilot"] == "recorded" and recorded["summary"]["frames"] == 61
-    a, b = load_log(rec_dir / "log.npz"), load_log(live_dir / "log.npz")
+    a, b = SimLog.load(rec_dir / "log.npz"), SimLog.load(live_dir / "log.npz")
     for arm in ("left", "right"):
-        np.testing.assert_allclose(a[f"{arm}/frame_pos_target"], b[f"{arm}/frame_pos_target"], atol=1e-12)
+        np.testing.assert_allclose(a.arms[arm].frame_pos_target, b.arms[arm].frame_pos_target, atol=1e-12)
     assert recorded["metrics"]["track_mean_mm"] == pytest.approx(live["metrics"]["track_mean_mm"])
     assert "left/mapping_mean_mm" not in recorded["metrics"]  # no ideal path for a recorded hand
 
@@ -102,8 +102,8 @@ def test_gain_sweep_from_the_command_line_scales_the_robot_path_and_reports(tmp_
     runs = [sweep / f"{i}_circle_scripted" for i in range(2)]
     records = [read_metrics(r) for r in runs]
     assert [r["mapping"]["kp"] for r in records] == [[0.5] * 3, [2.0] * 3]
-    logs = [load_log(r / "log.npz") for r in runs]
-    spans = [np.ptp(lg["right/frame_pos_target"], axis=0) for lg in logs]
+    logs = [SimLog.load(r / "log.npz") for r in runs]
+    spans = [np.ptp(lg.arms["right"].frame_pos_target, axis=0) for lg in logs]
     np.testing.assert_allclose(spans[1][1:], 4.0 * spans[0][1:], rtol=1e-9)  # y-z circle, 4x wider
     assert all(r["metrics"]["right/mapping_max_mm"] < 1e-6 for r in records)
     assert records[1]["metrics"]["track_mean_mm"] > records[0]["metrics"]["track_mean_mm"]
@@ -144,17 +144,17 @@ def test_degenerate_hands_hold_the_arm_and_the_run_writes_its_log(tmp_path):
     degenerate = [10, 11, 30, 45]
     for k, i in enumerate(degenerate):
         r = frames[i][0]
-        j = np.zeros((21, 3)) if k % 2 else r.joints.copy()
+        j = np.zeros((21, 3)) if k % 2 else r.kp3d_rel.copy()
         if k % 2 == 0:
             j[17] = 0.5 * j[5]  # wrist, index MCP and little MCP on a line
-        frames[i] = [dataclasses.replace(r, joints=j, quat=np.array([1.0, 0.0, 0.0, 0.0]))]
+        frames[i] = [dataclasses.replace(r, kp3d_rel=j, quat=np.array([1.0, 0.0, 0.0, 0.0]))]
     path = write_records(tmp_path / "degenerate.jsonl", frames)
     record, out = run(tmp_path, "run", "pilot=recorded", f"pilot.path={path}", "robot=ur5_inspire")
     m = read_metrics(out)["metrics"]
     assert (out / "log.npz").is_file() and record["summary"]["frames"] == 61
     assert m["counts/mapping_hand_degenerate"] == len(degenerate) and m["counts/mapping_hand_nan"] == 0
     assert m["hands_missed"] == len(degenerate) and m["coverage"] == pytest.approx(1 - len(degenerate) / 61)
-    np.testing.assert_array_equal(np.flatnonzero(load_log(out / "log.npz")["right/frame_hold"]), degenerate)
+    np.testing.assert_array_equal(np.flatnonzero(SimLog.load(out / "log.npz").arms["right"].frame_hold), degenerate)
 
 
 def test_absurd_recorded_stream_is_refused_before_simulating(tmp_path):
