@@ -54,7 +54,8 @@ def export_onnx(
     The graph is traced in eval mode (HandDetNet's corner head is absent) by the TorchScript-based
     exporter (``dynamo=False``: under a second; the torch.export-based one takes ~5 s), written to
     a temporary file beside ``path``, checked with ``onnx.checker`` and renamed into place.
-    Metadata records the input size, k, the output names and the expected normalisation.
+    Metadata records the input size, k, the output names, the number of classes and the expected
+    normalisation.
     ``path`` follows :mod:`handkit.outputs`: it may overwrite only a file a handkit tool wrote
     (``force``: any file) and is never one of ``inputs`` (the checkpoint) or inside them.
     Returns ``path``.
@@ -80,7 +81,7 @@ def export_onnx(
             )
             graph = onnx.load(tmp)
             meta = {"input_size": f"{height}x{width}", "k": str(k), "outputs": ",".join(wrapper.output_names),
-                    "detector": type(model).__name__, "normalisation": "ImageNet mean/std on RGB in [0, 1]"}
+                    "detector": type(model).__name__, "num_classes": str(model.num_classes), "normalisation": "ImageNet mean/std on RGB in [0, 1]"}
             for key, value in meta.items():
                 graph.metadata_props.add(key=key, value=value)
             onnx.save(graph, tmp)

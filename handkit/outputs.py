@@ -186,9 +186,11 @@ def _record_output_file(path: Path, tool: str) -> None:
 
 @contextlib.contextmanager
 def atomic_output_file(out: str | os.PathLike, tool: str, inputs: Iterable[str | os.PathLike | None] = (),
-                       force: bool = False) -> Iterator[Path]:
+                       force: bool = False, keep_partial: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``out`` with the same suffix (writers that pick the format from
-    the extension still work); on success it replaces ``out`` and is listed in the folder's ledger."""
+    the extension still work); on success it replaces ``out`` and is listed in the folder's ledger.
+    On an error (or Ctrl-C / SIGTERM) the temporary is removed, or with ``keep_partial`` (streams
+    written as they are captured) renamed into place as well, so what was written before is kept."""
     out = check_output_file(out, inputs, force)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -199,12 +201,23 @@ def atomic_output_file(out: str | os.PathLike, tool: str, inputs: Iterable[str |
     tmp = Path(name)
     try:
         yield tmp
-        normal_mode(tmp, directory=False)
-        os.replace(tmp, out)
-        _record_output_file(out, tool)
+    except BaseException:
+        if keep_partial and tmp.exists():
+            _finish_output_file(tmp, out, tool)
+        else:
+            tmp.unlink(missing_ok=True)
+        raise
+    try:
+        _finish_output_file(tmp, out, tool)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _finish_output_file(tmp: Path, out: Path, tool: str) -> None:
+    normal_mode(tmp, directory=False)
+    os.replace(tmp, out)
+    _record_output_file(out, tool)
 
 
 def _raise_exit(signum: int, frame) -> None:

@@ -5,7 +5,8 @@
     handkit-teleop -m pilot.noise_mm=0,2,5 seed=0,1,2
     handkit-teleop scenario=box_carry pilot.dropouts='[{start_s: 3, end_s: 12}]'
     handkit-teleop pilot=recorded pilot.path=stream.jsonl
-    handkit-teleop pilot=closed_loop pilot.ckpt_path=runs/.../checkpoints/last.ckpt
+    handkit-teleop pilot=closed_loop pilot.ckpt_path=runs/.../checkpoints/last.ckpt [pilot.detector=det.ckpt]
+    handkit-teleop pilot=capture pilot.source=clip.mp4 pilot.backend=mediapipe
     handkit-report teleop runs/teleop/multirun/<time> --out reports/
 
 Per run it writes into ``paths.output_dir``: ``config.yaml``, ``log.npz`` (the simulation log,
@@ -30,11 +31,13 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from handkit.capture.estimators import load_detector
+from handkit.capture.pipeline import open_capture_source, pipeline_from_settings
 from handkit.config import CONF_DIR, register_resolvers
 from handkit.data.schema import read_dataset
 from handkit.metrics.record import write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
-from handkit.pipeline.records import HandRecord, read_records, records_from_dataset
+from handkit.capture.records import HandRecord, read_records, records_from_dataset
 from handkit.reports.teleop import trajectory_plot
 from handkit.teleop import closed_loop
 from handkit.teleop.mapping import MappingConfig
@@ -49,7 +52,7 @@ from handkit.teleop.snapshots import render_snapshots
 log = logging.getLogger(__name__)
 register_resolvers()
 
-PILOTS = ("scripted", "recorded", "dataset", "closed_loop")
+PILOTS = ("scripted", "recorded", "dataset", "closed_loop", "capture")
 Stream = list[list[HandRecord]]
 
 
@@ -96,21 +99,45 @@ def pilot_stream(cfg: DictConfig, session: Session) -> tuple[Stream, dict[str, A
         _, frames = read_records(p.path, fps=fps)  # played by frame index at the loop's rate
     elif p.name == "dataset":
         frames = records_from_dataset(read_dataset(p.root), fps, p.split, p.sequence, p.unknown_side)
+    elif p.name == "capture":
+        frames, perception = captured_stream(OmegaConf.to_container(p, resolve=True), fps)
     else:
         if sc.kind != "move":
             raise ValueError(f"pilot=closed_loop renders the move paths only, not scenario={sc.name}")
         truth = move_pilot(sc.shape, reference, sc.duration_s, sc.radius_m, sc.period_s, p.gesture, fps)
         check_scoreable(len(truth), fps, float(cfg.benchmark.warmup_s), f"pilot={p.name}: scenario={sc.name}")
-        estimator = (closed_loop.load_estimator(p.ckpt_path) if p.ckpt_path
+        estimator = (closed_loop.load_estimator(p.ckpt_path, what="pilot.ckpt_path") if p.ckpt_path
                      else closed_loop.untrained_estimator(cfg.seed))
+        detector = load_detector(p.detector) if p.detector else None
         seq = closed_loop.render_sequence(truth, p.gesture, p.image_size, cfg.seed)
-        frames, errors = closed_loop.perceive_sequence(seq, estimator, p.gesture, p.depth_window, p.depth_gap_mm)
+        frames, errors = closed_loop.perceive_sequence(seq, estimator, p.gesture, p.depth_window, p.depth_gap_mm,
+                                                       detector=detector)
         perception = {"perception": "trained" if estimator.trained else "untrained", "network": estimator.source,
-                      "errors": errors}
+                      "boxes": detector.source if detector else "rendered masks", "errors": errors}
     if not frames:
         raise ValueError(f"pilot={p.name}: the stream holds no frame")
     check_scoreable(len(frames), fps, float(cfg.benchmark.warmup_s), f"pilot={p.name}: the stream")
     return perturb_stream(frames, np.random.default_rng(cfg.seed), p.noise_mm, drops, swaps), perception
+
+
+def captured_stream(settings: dict[str, Any], fps: float) -> tuple[Stream, dict[str, Any]]:
+    """``pilot=capture``: the source run through the capture chain, frame by frame, into a stream
+    played by frame index at the loop's ``fps`` (a source of another rate is refused, as a recorded
+    stream of another rate is), and the capture summary."""
+    source, frames, count = open_capture_source(settings["source"], fps, settings["max_frames"])
+    if abs(float(source.fps) - fps) > 1e-6 * fps:
+        raise ValueError(f"pilot.source: {settings['source']} runs at {source.fps:g} frames/s but the loop plays "
+                         f"at {fps:g} (benchmark.frame_rate); set benchmark.frame_rate={source.fps:g} or resample")
+    pipeline = pipeline_from_settings(settings, fps)
+    start = time.perf_counter()
+    stream = [records for _, records, _ in pipeline.stream(frames)]
+    summary = pipeline.summary(time.perf_counter() - start)
+    seen = sum(summary["records"].values())
+    log.info("pilot=capture: %d frames, %d hand records (left %d, right %d), %.1f frames/s", summary["frames"], seen,
+             summary["records"]["left"], summary["records"]["right"], summary["fps"])
+    return stream, {"perception": "capture", "network": summary["backend"], "source": source.describe(),
+                    "errors": {"hands_estimated": seen, "capture_fps": summary["fps"],
+                               **{f"capture_ms/{k}": v for k, v in summary["ms_per_frame"].items()}}}
 
 
 def teleop(cfg: DictConfig) -> dict[str, Any]:

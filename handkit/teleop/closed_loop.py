@@ -6,13 +6,17 @@ ground truth. :func:`render_sequence` draws each frame's hands with the syntheti
 :func:`perceive_sequence` then, per hand,
 
 1. crops the hand from its box exactly as :class:`handkit.data.datamodule.Pose3DDataset` does
+   (:class:`handkit.capture.estimators.PoseEstimator`:
    (``crop_hand`` with the training ``crop_enlarge``, left hands mirrored into right hands when the
-   network was trained on ``canonical_side="right"``, ImageNet normalisation);
+   network was trained on ``canonical_side="right"``, ImageNet normalisation));
 2. runs the network: normalised root-relative joints x a known reference bone length -> mm;
 3. takes the wrist's absolute position from the depth frame: heatmap argmax of the wrist ->
    crop px -> image px -> median depth in a small window -> back-projection with K, plus the
    skin-to-joint-centre depth offset of the wrist;
-4. writes a :class:`~handkit.pipeline.records.HandRecord` (score 1: the boxes are given).
+4. writes a :class:`~handkit.capture.records.HandRecord` (score 1).
+
+The boxes come from a hand detector (:class:`handkit.capture.estimators.Detector`, the capture
+chain's) or, without one, from the renderer's masks (perception of pose and depth only).
 
 Units: mm in the colour camera frame (x right, y down, z forward), image px, seconds.
 """
@@ -20,32 +24,28 @@ Units: mm in the colour camera frame (x right, y down, z forward), image px, sec
 from __future__ import annotations
 
 import dataclasses
-import pickle
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
-import torch
-from omegaconf import OmegaConf
-from torch import nn
 
-from handkit.codecs.heatmap import from_heatmap_coords
-from handkit.data.transforms import crop_hand, mirror_crop, to_tensor_image
+from handkit.capture.estimators import (  # noqa: F401  (the pilot's estimators, re-exported for the CLI)
+    UNTRAINED_SIZES,
+    Detector,
+    PoseEstimator,
+    load_estimator,
+    reference_bone_mm,
+    untrained_estimator,
+)
+from handkit.capture.records import HandRecord, record_from_kp3d
+from handkit.capture.wrist import back_project, depth_at, nearest_surface_mm
 from handkit.hand.gestures import GESTURES
 from handkit.hand.kinematics import forward_kinematics
 from handkit.hand.shape import FOREARM_STUB, WRIST_RADIUS, hand_capsules, palm_faces
-from handkit.models import create_model
-from handkit.pipeline.records import HandRecord, record_from_kp3d
 from handkit.render import LABEL_BODY, SIDE_LABELS, Capsules, compose, mask_box
-from handkit.skeleton import REFERENCE_BONES, WRIST
+from handkit.skeleton import WRIST
 
 #: Largest distance (mm) a record's joints may be from the rigidly posed gesture preset.
 RIGID_TOL_MM = 1.0
-#: Sizes of the untrained stand-in network (the CPU preset's 3DHandPoseNet).
-UNTRAINED_SIZES = {"cascade": True, "num_stacks": 2, "channels": 32, "hourglass_depth": 3, "input_size": 64,
-                   "part_channels": 16, "fc_hidden": 128, "dropout": 0.1}
-
-
 @dataclasses.dataclass(frozen=True)
 class RenderedSequence:
     """Rendered frames of a pilot stream: ``rgb`` (T, H, W, 3) uint8, ``depth`` (T, H, W) uint16 mm
@@ -57,25 +57,6 @@ class RenderedSequence:
     K: np.ndarray
     boxes: dict[str, np.ndarray]
     truth: list[list[HandRecord]]
-
-
-@dataclasses.dataclass
-class PoseEstimator:
-    """A 3DHandPoseNet with the crop / normalisation settings it was trained with.
-
-    ``network(images (B, 3, S, S)) -> {"heatmaps": [(B, 21, S/stride, S/stride), ...], "kp3d_norm": (B, 21, 3)}``
-    with joints root-relative and divided by the ``scale_bone`` length (the loop re-roots them at the wrist).
-    ``trained`` is False for the randomly initialised stand-in.
-    """
-
-    network: nn.Module
-    input_size: int
-    heatmap_stride: int
-    crop_enlarge: float
-    scale_bone: str
-    canonical_side: str | None
-    trained: bool
-    source: str
 
 
 def fit_rigid(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -149,158 +130,71 @@ def render_sequence(frames: Sequence[Sequence[HandRecord]], gesture: str, image_
     return RenderedSequence(np.stack(rgb), np.stack(depth), K, boxes, [list(f) for f in frames])
 
 
-def untrained_estimator(seed: int = 0, crop_enlarge: float = 1.2) -> PoseEstimator:
-    """A randomly initialised CPU-preset 3DHandPoseNet (64² crops): a stand-in that makes the loop run."""
-    torch.manual_seed(seed)
-    net = create_model("pose3dnet", **UNTRAINED_SIZES)
-    return PoseEstimator(net.eval(), UNTRAINED_SIZES["input_size"], net.heatmap_stride, crop_enlarge,
-                         "middle_mcp_pip", "right", trained=False, source="untrained")
-
-
-def load_estimator(ckpt_path: str | Path) -> PoseEstimator:
-    """Load the network of a :class:`~handkit.tasks.pose3d.Pose3DTask` checkpoint with the crop settings of its run.
-
-    The run's ``config.yaml`` (written by ``handkit-train``, in a folder above the checkpoint)
-    rebuilds the network (which knows its heatmap stride) and gives the data settings (input size,
-    crop enlargement, canonical side) and the target normalisation (scale bone). Only the network's weights
-    (``model.*`` of the task's state dict) are loaded, strictly.
-
-    The file is read with ``torch.load(weights_only=True)``, as ``handkit-eval`` / ``handkit-export``
-    do: tensors and plain containers / numbers / strings only, so a crafted checkpoint cannot run
-    code here. A Lightning checkpoint of this project (state dict, optimiser and scheduler states,
-    loop and callback states, plain hyper-parameters) loads that way; anything else is refused.
-    """
-    ckpt = Path(ckpt_path)
-    if not ckpt.is_file():
-        raise FileNotFoundError(f"pilot.ckpt_path: {ckpt} not found")
-    config = next((p / "config.yaml" for p in ckpt.resolve().parents if (p / "config.yaml").is_file()), None)
-    if config is None:
-        raise FileNotFoundError(f"pilot.ckpt_path: no config.yaml in any folder above {ckpt}")
-    run = OmegaConf.to_container(OmegaConf.load(config), resolve=True)
-    net = create_model(**{k: v for k, v in run["model"].items() if k != "_target_"})
-    try:
-        saved = torch.load(ckpt, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as e:
-        raise ValueError(
-            f"pilot.ckpt_path: {ckpt} holds objects other than tensors and plain containers; refusing to "
-            f"unpickle it (torch.load weights_only=True): {str(e).splitlines()[0]}"
-        ) from e
-    except (RuntimeError, EOFError, OSError) as e:
-        raise ValueError(f"pilot.ckpt_path: {ckpt} is not a readable torch checkpoint ({e})") from e
-    state = saved.get("state_dict") if isinstance(saved, dict) else None
-    weights = {k.removeprefix("model."): v for k, v in (state or {}).items() if k.startswith("model.")}
-    if not weights:
-        raise ValueError(f"pilot.ckpt_path: {ckpt} has no 'state_dict' with 'model.*' weights "
-                         "(not a handkit Pose3DTask checkpoint)")
-    net.load_state_dict(weights)
-    data = run["data"]
-    return PoseEstimator(net.eval(), int(data["input_size"]), int(net.heatmap_stride), float(data["crop_enlarge"]),
-                         data["scale_bone"], data.get("canonical_side"), trained=True, source=str(ckpt.resolve()))
-
-
-def reference_bone_mm(bone: str) -> float:
-    """Length (mm) of the reference bone ``bone`` of the pilot's hand (the synthetic hand at scale 1;
-    with a real pilot, a calibrated measurement)."""
-    joints, _ = forward_kinematics(np.zeros((5, 4)))
-    i, j = REFERENCE_BONES[bone]
-    return float(np.linalg.norm(joints[i] - joints[j]))
-
-
-def depth_at(depth: np.ndarray, uv: np.ndarray, window: int, near_mm: float, gap_mm: float) -> float:
-    """Median depth (mm) of the ``window``² pixels around ``uv`` (2,) px that are valid (non-zero) and
-    within ``gap_mm`` behind ``near_mm`` (the hand's nearest surface: background pixels are left out);
-    NaN if none."""
-    h, w = depth.shape
-    r = window // 2
-    u, v = int(np.rint(uv[0])), int(np.rint(uv[1]))
-    patch = depth[max(v - r, 0): min(v + r + 1, h), max(u - r, 0): min(u + r + 1, w)]
-    valid = patch[(patch > 0) & (patch <= near_mm + gap_mm)]
-    return float(np.median(valid)) if valid.size else float("nan")
-
-
-def nearest_surface_mm(depth: np.ndarray, box: np.ndarray, percentile: float = 5.0) -> float:
-    """Depth (mm) of the nearest surface inside the xyxy ``box``: a low percentile of its valid pixels."""
-    h, w = depth.shape
-    x0, y0 = max(int(np.floor(box[0])), 0), max(int(np.floor(box[1])), 0)
-    x1, y1 = min(int(np.ceil(box[2])), w), min(int(np.ceil(box[3])), h)
-    patch = depth[y0:y1, x0:x1]
-    valid = patch[patch > 0]
-    return float(np.percentile(valid, percentile)) if valid.size else float("nan")
-
-
-def back_project(uv: np.ndarray, z: float, K: np.ndarray) -> np.ndarray:
-    """Pixel (2,) at depth z mm -> camera-frame point (3,) mm: x = (u - cx) z / fx."""
-    return np.array([(uv[0] - K[0, 2]) * z / K[0, 0], (uv[1] - K[1, 2]) * z / K[1, 1], z])
-
-
-@torch.no_grad()
-def _predict(estimator: PoseEstimator, crops: np.ndarray, batch: int = 64) -> tuple[np.ndarray, np.ndarray]:
-    """Crops (N, S, S, 3) uint8 -> (normalised joints (N, 21, 3), wrist heatmap argmax (N, 2) in crop px)."""
-    joints, wrist = [], []
-    for k in range(0, len(crops), batch):
-        x = torch.from_numpy(np.stack([to_tensor_image(c) for c in crops[k: k + batch]]))
-        out = estimator.network(x)
-        heat = out["heatmaps"][-1][:, WRIST]  # (B, h, w)
-        flat = heat.flatten(1).argmax(1)
-        xy = torch.stack([flat % heat.shape[-1], flat // heat.shape[-1]], -1).double().numpy()
-        wrist.append(from_heatmap_coords(xy, estimator.heatmap_stride))
-        joints.append(out["kp3d_norm"].double().numpy())
-    return np.concatenate(joints), np.concatenate(wrist)
-
-
 def perceive_sequence(seq: RenderedSequence, estimator: PoseEstimator, gesture: str | None = None,
                       depth_window: int = 5, depth_gap_mm: float = 100.0,
-                      wrist_depth_offset_mm: float = WRIST_RADIUS) -> tuple[list[list[HandRecord]], dict[str, float]]:
+                      wrist_depth_offset_mm: float = WRIST_RADIUS,
+                      detector: Detector | None = None) -> tuple[list[list[HandRecord]], dict[str, float]]:
     """Estimate every visible hand of ``seq`` -> (record stream, perception errors vs the rendered truth).
 
-    The wrist depth is the median over ``depth_window``² pixels around the predicted wrist, of those
-    at most ``depth_gap_mm`` behind the nearest surface in the hand's box, plus
-    ``wrist_depth_offset_mm`` (skin to joint centre). A hand without a box or without such depth
-    around its predicted wrist gives no record (the mapping holds that arm). ``gesture`` is written
-    into every record (the pilot's known gesture, for the semantic mapping mode).
+    Hands are found by ``detector`` (its sides; a hand it cannot give a side to, or a second one of
+    a side, is dropped) or, without one, taken from the rendered mask boxes. The wrist depth is the
+    median over ``depth_window``² pixels around the predicted wrist, of those at most
+    ``depth_gap_mm`` behind the nearest surface in the hand's box, plus ``wrist_depth_offset_mm``
+    (skin to joint centre). A hand without such depth around its predicted wrist gives no record
+    (the mapping holds that arm). ``gesture`` is written into every record (the pilot's known
+    gesture, for the semantic mapping mode).
 
-    Errors over the estimated hands, mm: ``wrist_err_{mean,max}_mm`` (absolute wrist position),
-    ``pose_epe_mm`` (wrist-relative joints), ``abs_epe_mm`` (absolute joints), plus
-    ``hands_estimated`` / ``hands_missed``.
+    Errors over the estimated hands that match a true hand of their side, mm:
+    ``wrist_err_{mean,max}_mm`` (absolute wrist position), ``pose_epe_mm`` (wrist-relative joints),
+    ``abs_epe_mm`` (absolute joints), plus ``hands_estimated`` / ``hands_missed`` (true hands
+    without an estimate) / ``hands_spurious`` (estimates of a side absent from the frame).
     """
-    size, bone = estimator.input_size, reference_bone_mm(estimator.scale_bone)
-    jobs, crops, affines = [], [], []
+    jobs, crops, affines, mirrored = [], [], [], []
     for i, recs in enumerate(seq.truth):
-        for rec in recs:
-            box = seq.boxes[rec.side][i]
-            if not np.isfinite(box).all():
-                continue
-            crop, _, affine = crop_hand(seq.rgb[i], np.zeros((0, 2)), box, size, estimator.crop_enlarge)
-            mirrored = estimator.canonical_side is not None and rec.side != estimator.canonical_side
-            if mirrored:
-                crop, _ = mirror_crop(crop, np.zeros((0, 2)))
-            jobs.append((i, rec, mirrored))
-            crops.append(crop)
-            affines.append(affine)
+        if detector is None:
+            found = [(rec.side, seq.boxes[rec.side][i]) for rec in recs if np.isfinite(seq.boxes[rec.side][i]).all()]
+        else:
+            boxes, scores, sides = detector.detect(seq.rgb[i])
+            found, seen = [], set()
+            for k in np.argsort(-scores):
+                side = {0: "left", 1: "right"}.get(int(sides[k]))
+                if side is not None and side not in seen:
+                    seen.add(side)
+                    found.append((side, boxes[k]))
+        if not found:
+            continue
+        c, a, m = estimator.crops(seq.rgb[i], np.stack([b for _, b in found]), [s for s, _ in found])
+        jobs += [(i, side, box) for side, box in found]
+        crops.append(c)
+        affines.append(a)
+        mirrored.append(m)
     stream: list[list[HandRecord]] = [[] for _ in seq.truth]
     errors: dict[str, list[float]] = {"wrist": [], "pose": [], "abs": []}
+    spurious = 0
     if jobs:
-        norm, wrist_crop = _predict(estimator, np.stack(crops))
-        for (i, rec, mirrored), joints, uv, affine in zip(jobs, norm, wrist_crop, affines):
-            if mirrored:
-                joints = joints * [-1.0, 1.0, 1.0]
-                uv = np.array([size - 1 - uv[0], uv[1]])
-            uv_image = (uv - affine[:, 2]) / np.diag(affine[:, :2])  # the crop affine is a scale + shift
-            near = nearest_surface_mm(seq.depth[i], seq.boxes[rec.side][i])
-            z = depth_at(seq.depth[i], uv_image, depth_window, near, depth_gap_mm)
+        norm, uv = estimator.predict(np.concatenate(crops))
+        rel, kp2d = estimator.lift(norm, uv, np.concatenate(affines), np.concatenate(mirrored))
+        for (i, side, box), joints, uv_image in zip(jobs, rel, kp2d):
+            near = nearest_surface_mm(seq.depth[i], box)
+            z = depth_at(seq.depth[i], uv_image[WRIST], depth_window, near, depth_gap_mm)
             if not np.isfinite(z):
                 continue
-            wrist = back_project(uv_image, z + wrist_depth_offset_mm, seq.K)
-            rel = joints * bone
-            rel = rel - rel[WRIST]
-            est = record_from_kp3d(i, rec.t, rec.side, rel + wrist, score=1.0, gesture=gesture)
+            wrist = back_project(uv_image[WRIST], z + wrist_depth_offset_mm, seq.K)
+            t = seq.truth[i][0].t  # every rendered frame holds a true hand (render_sequence)
+            est = record_from_kp3d(i, t, side, joints + wrist, score=1.0, gesture=gesture, box=box,
+                                   kp2d=uv_image, wrist_source="depth")
             stream[i].append(est)
+            true = [r for r in seq.truth[i] if r.side == side]
+            if not true:
+                spurious += 1
+                continue
+            rec = true[0]
             errors["wrist"].append(float(np.linalg.norm(est.wrist - rec.wrist)))
             errors["pose"].append(float(np.linalg.norm(est.kp3d_rel - rec.kp3d_rel, axis=-1).mean()))
             errors["abs"].append(float(np.linalg.norm(est.kp3d - rec.kp3d, axis=-1).mean()))
     total = sum(len(f) for f in seq.truth)
     done = len(errors["wrist"])
-    metrics: dict[str, float] = {"hands_estimated": done, "hands_missed": total - done}
+    metrics: dict[str, float] = {"hands_estimated": done, "hands_missed": total - done, "hands_spurious": spurious}
     if done:
         metrics |= {
             "wrist_err_mean_mm": float(np.mean(errors["wrist"])),
@@ -309,4 +203,3 @@ def perceive_sequence(seq: RenderedSequence, estimator: PoseEstimator, gesture: 
             "abs_epe_mm": float(np.mean(errors["abs"])),
         }
     return stream, metrics
-

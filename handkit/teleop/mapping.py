@@ -1,6 +1,6 @@
 """Human hand records -> robot arm commands: the teleoperation mapping of SPEC §6.
 
-Per control frame :class:`TeleopMapper` takes the frame's :class:`~handkit.pipeline.records.HandRecord`
+Per control frame :class:`TeleopMapper` takes the frame's :class:`~handkit.capture.records.HandRecord`
 list and emits one :class:`~handkit.teleop.types.ArmCommand` per arm:
 
 - f1 side: the pilot's left hand drives the left arm (``mirror`` swaps the sides);
@@ -38,7 +38,7 @@ import numpy as np
 from handkit.hand.gestures import GESTURES
 from handkit.hand.joint_geometry import finger_bend_angles, palm_frame, set_finger_bends
 from handkit.hand.kinematics import forward_kinematics
-from handkit.pipeline.records import HandRecord, record_from_kp3d
+from handkit.capture.records import HandRecord, record_from_kp3d
 from handkit.rotations import (
     quat_angle,
     quat_inverse,

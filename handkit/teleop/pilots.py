@@ -14,10 +14,10 @@ the wanted robot path:
 Disturbances, all seeded: Gaussian joint noise (mm), timing jitter (each frame captured at a
 randomly shifted time), dropouts (hands missing or NaN over a time span) and wrong-side swaps.
 
-Frame and time (the record stream contract, :mod:`handkit.pipeline.records`): record ``frame`` i is
+Frame and time (the record stream contract, :mod:`handkit.capture.records`): record ``frame`` i is
 control slot i, played by the teleop loop at ``i / fps``; ``t`` is its capture time, ``i / fps``
 shifted by the jitter, which is clipped to :data:`MAX_JITTER_FRACTION` of a period, inside the
-records' :data:`~handkit.pipeline.records.FRAME_TIME_TOLERANCE`, so every stream written here
+records' :data:`~handkit.capture.records.FRAME_TIME_TOLERANCE`, so every stream written here
 reads back. The disturbances' spans (``start_s``, ``end_s``) are on the capture time ``t``.
 """
 
@@ -31,7 +31,7 @@ import numpy as np
 from handkit.hand.gestures import GESTURES
 from handkit.hand.joint_geometry import palm_frame
 from handkit.hand.kinematics import forward_kinematics
-from handkit.pipeline.records import HandRecord, record_from_kp3d
+from handkit.capture.records import HandRecord, record_from_kp3d
 from handkit.skeleton import SIDE_SWAP
 from handkit.teleop.mapping import (
     HUMAN_START_FRAME,

@@ -11,7 +11,7 @@ import dataclasses
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from handkit.pipeline.records import HandRecord
+from handkit.capture.records import HandRecord
 from handkit.teleop.ik import DLSIK
 from handkit.teleop.mapping import MappingConfig, TeleopMapper
 from handkit.teleop.robot import RobotModel, build_robot

@@ -7,7 +7,7 @@ import pytest
 
 from handkit.hand.gestures import GESTURES
 from handkit.hand.kinematics import forward_kinematics
-from handkit.pipeline.records import FRAME_TIME_TOLERANCE, read_records, write_records
+from handkit.capture.records import FRAME_TIME_TOLERANCE, read_records, write_records
 from handkit.skeleton import bone_vectors
 from handkit.teleop.mapping import MappingConfig, TeleopMapper, initial_commands
 from handkit.teleop.pilots import MAX_JITTER_FRACTION, Dropout, frame_times, keyframe_pilot, move_pilot

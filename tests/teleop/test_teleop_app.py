@@ -15,7 +15,7 @@ import pytest
 from handkit.cli import report
 from handkit.cli.teleop import teleop
 from handkit.metrics.record import read_metrics
-from handkit.pipeline.records import record_to_dict, write_records
+from handkit.capture.records import record_to_dict, write_records
 from handkit.teleop.mapping import MappingConfig
 from handkit.teleop.pilots import move_pilot
 from handkit.teleop.robot.baxter import ARM_KP

@@ -4,6 +4,7 @@
 name: closed_loop
 reference_kp: 1.0     # as pilot=scripted: the stream is drawn for this position gain
 ckpt_path: null
+detector: null         # a detection checkpoint / ONNX (sides from DuHandLocNet or a two-class head); null: the rendered mask boxes
 gesture: "5"
 image_size: 128        # rendered frame side, px
 depth_window: 5        # median window around the predicted wrist, px

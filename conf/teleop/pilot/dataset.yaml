@@ -1,4 +1,4 @@
-# Dataset pilot: hand sequences of a unified-format dataset (handkit.pipeline.records.records_from_dataset).
+# Dataset pilot: hand sequences of a unified-format dataset (handkit.capture.records.records_from_dataset).
 name: dataset
 root: ???
 split: null

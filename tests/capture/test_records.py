@@ -18,7 +18,7 @@ from handkit.data.schema import (
 from handkit.hand.gestures import GESTURES
 from handkit.hand.joint_geometry import palm_frame
 from handkit.hand.kinematics import forward_kinematics
-from handkit.pipeline.records import (
+from handkit.capture.records import (
     MAX_RECORD_GAP_S,
     MAX_STREAM_DURATION_S,
     RECORD_SCHEMA_VERSION,

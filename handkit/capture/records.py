@@ -59,7 +59,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from handkit.hand.joint_geometry import palm_frame
-from handkit.outputs import normal_mode
+from handkit.outputs import atomic_output_file, normal_mode
 from handkit.rotations import rotmat_to_quat
 from handkit.skeleton import NUM_HAND_JOINTS, WRIST
 
@@ -82,6 +82,18 @@ RECORD_FIELDS: tuple[tuple[str, tuple[int, ...] | None], ...] = (
     ("quat", (4,)),
     ("gesture", None),
 )
+#: Optional fields (version 1.1; absent or null = not known), in file order: (name, array shape or
+#: None for a scalar). ``box`` (4,) xyxy px and ``kp2d`` (21, 2) px in the frame the hand was seen
+#: in; ``gesture_prob`` the classifier's probability of ``gesture``; ``wrist_source`` how the
+#: absolute wrist was obtained, one of :data:`WRIST_SOURCES`.
+OPTIONAL_FIELDS: tuple[tuple[str, tuple[int, ...] | None], ...] = (
+    ("box", (4,)),
+    ("kp2d", (NUM_HAND_JOINTS, 2)),
+    ("gesture_prob", None),
+    ("wrist_source", None),
+)
+#: ``depth``: the depth frame at the wrist; ``size_prior``: K and the hand's size in mm (no depth).
+WRIST_SOURCES = ("depth", "size_prior")
 #: Frame rate (frames/s) of a stream file whose header has no ``fps``: the teleop benchmark's 30 Hz.
 DEFAULT_STREAM_FPS = 30.0
 #: Longest stream accepted, s: the last frame's nominal time after ``t0``. Ten minutes covers
@@ -102,7 +114,7 @@ SAME_FRAME_TIME_TOL_S = 1e-6
 class HandRecord:
     """One hand in one frame: frame index, time t (s), side, detector score in [0, 1], root-relative
     joints ``kp3d_rel`` (21, 3) mm, absolute wrist (3,) mm (camera frame), palm quaternion (4,) wxyz,
-    gesture."""
+    gesture, and the optional capture fields of :data:`OPTIONAL_FIELDS` (None = not known)."""
 
     frame: int
     t: float
@@ -112,12 +124,18 @@ class HandRecord:
     wrist: np.ndarray
     quat: np.ndarray
     gesture: str | None = None
+    box: np.ndarray | None = None
+    kp2d: np.ndarray | None = None
+    gesture_prob: float | None = None
+    wrist_source: str | None = None
 
     def __post_init__(self):
         if self.side not in RECORD_SIDES:
             raise ValueError(f"HandRecord.side: must be one of {RECORD_SIDES}, got {self.side!r}")
-        for name, shape in RECORD_FIELDS:
-            if shape is None:
+        if self.wrist_source is not None and self.wrist_source not in WRIST_SOURCES:
+            raise ValueError(f"HandRecord.wrist_source: must be one of {WRIST_SOURCES} or None, got {self.wrist_source!r}")
+        for name, shape in RECORD_FIELDS + OPTIONAL_FIELDS:
+            if shape is None or getattr(self, name) is None:
                 continue
             value = np.array(getattr(self, name), dtype=np.float64)
             if value.shape != shape:
@@ -139,14 +157,17 @@ class HandRecord:
 
 
 def record_from_kp3d(
-    frame: int, t: float, side: str, kp3d: np.ndarray, score: float = 1.0, gesture: str | None = None
+    frame: int, t: float, side: str, kp3d: np.ndarray, score: float = 1.0, gesture: str | None = None,
+    **capture: Any,
 ) -> HandRecord:
     """Build a record from absolute camera-frame joints ``kp3d`` (21, 3) mm: root-relative joints,
-    the wrist and the palm quaternion of :func:`handkit.hand.joint_geometry.palm_frame`."""
+    the wrist and the palm quaternion of :func:`handkit.hand.joint_geometry.palm_frame`. ``capture``:
+    the optional fields (:data:`OPTIONAL_FIELDS`)."""
     j = np.asarray(kp3d, dtype=np.float64)
     wrist = j[WRIST]
     return HandRecord(
-        frame, float(t), side, float(score), j - wrist, wrist, rotmat_to_quat(palm_frame(j, side)), gesture
+        frame, float(t), side, float(score), j - wrist, wrist, rotmat_to_quat(palm_frame(j, side)), gesture,
+        **capture,
     )
 
 
@@ -165,7 +186,8 @@ def record_to_dict(rec: HandRecord) -> dict[str, Any]:
         "wrist": _json_array(rec.wrist),
         "quat": _json_array(rec.quat),
         "gesture": rec.gesture,
-    }
+    } | {name: (_json_array(value) if shape else value) for name, shape in OPTIONAL_FIELDS
+         if (value := getattr(rec, name)) is not None}
 
 
 def _number_array(value: Any, shape: tuple[int, ...], where: str) -> np.ndarray:
@@ -192,7 +214,8 @@ def record_from_dict(obj: Any, where: str = "record", version: str = RECORD_SCHE
     missing = [n for n in names if n not in obj and n != "gesture"]
     if missing:
         raise ValueError(f"{where}: missing field {missing[0]!r}")
-    unknown = sorted(set(obj) - set(names))
+    optional = [n for n, _ in OPTIONAL_FIELDS] if version == RECORD_SCHEMA_VERSION else []
+    unknown = sorted(set(obj) - set(names) - set(optional))
     if unknown:
         raise ValueError(f"{where}: unknown field {unknown[0]!r}")
     frame = obj["frame"]
@@ -211,6 +234,20 @@ def record_from_dict(obj: Any, where: str = "record", version: str = RECORD_SCHE
         raise ValueError(f"{where}: field 'gesture' must be a string or null, got {gesture!r}")
     arrays = {n: _number_array(obj[file_name.get(n, n)], s, f"{where}: field {file_name.get(n, n)!r}")
               for n, s in RECORD_FIELDS if s is not None}
+    for name, shape in OPTIONAL_FIELDS:
+        value = obj.get(name)
+        if value is None or name not in optional:
+            continue
+        if shape is not None:
+            arrays[name] = _number_array(value, shape, f"{where}: field {name!r}")
+        elif name == "gesture_prob":
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+                raise ValueError(f"{where}: field 'gesture_prob' must be a probability in [0, 1] or null, got {value!r}")
+            arrays[name] = float(value)
+        elif value not in WRIST_SOURCES:
+            raise ValueError(f"{where}: field 'wrist_source' must be one of {WRIST_SOURCES} or null, got {value!r}")
+        else:
+            arrays[name] = value
     return HandRecord(
         frame=frame,
         t=float(t),
@@ -334,6 +371,42 @@ def write_records(path: str | os.PathLike, frames: Sequence[Sequence[HandRecord]
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+class RecordWriter:
+    """Write a stream as it is captured: the header on opening, then each frame's records with
+    :meth:`write`. A context manager: the lines go to a temporary file beside ``path`` that is
+    renamed into place on exit, also when the capture fails or is interrupted, so the records
+    written before the failure are kept (:func:`handkit.outputs.atomic_output_file` with
+    ``keep_partial``: ``path`` may replace only a file a handkit tool wrote, ``force`` any file,
+    never one of ``inputs``). The timing is checked as :func:`read_records` checks it."""
+
+    def __init__(self, path: str | os.PathLike, tool: str, inputs: Sequence[str | os.PathLike] = (),
+                 force: bool = False, **meta: Any):
+        self.path = Path(path)
+        self.header = {"schema": RECORD_SCHEMA, "version": RECORD_SCHEMA_VERSION, **meta}
+        self.timing = StreamTiming.from_header(self.header, where=f"RecordWriter({self.path}): header")
+        self._guard = atomic_output_file(self.path, tool, inputs, force, keep_partial=True)
+        self._file = None
+        self.count = 0
+
+    def __enter__(self) -> RecordWriter:
+        tmp = self._guard.__enter__()
+        self._file = open(tmp, "w", encoding="utf-8")  # noqa: SIM115 (closed in __exit__)
+        self._file.write(json.dumps(self.header) + "\n")
+        return self
+
+    def write(self, records: Sequence[HandRecord]) -> None:
+        """Append the records of one frame (in frame order)."""
+        for rec in records:
+            self.timing.check(rec.frame, rec.t, f"RecordWriter({self.path}): record {self.count}")
+            self._file.write(json.dumps(record_to_dict(rec), allow_nan=False) + "\n")
+            self.count += 1
+        self._file.flush()
+
+    def __exit__(self, *exc) -> bool | None:
+        self._file.close()
+        return self._guard.__exit__(*exc)
 
 
 def read_records(

@@ -1,0 +1,17 @@
+# The settings of each capture backend (handkit.capture.backends); the one named by `backend` runs.
+mediapipe:            # pretrained MediaPipe Hands (optional extra: make install adds it), offline
+  model_complexity: 1      # 0 lite | 1 full landmark model (both ship in the wheel)
+  max_num_hands: 2
+  min_detection_confidence: 0.5
+  min_tracking_confidence: 0.5
+  static_image_mode: false # false: track between video frames; true: detect in every frame
+  mirrored_input: false    # true for a selfie (mirrored) camera
+  box_margin: 0.1          # landmark extent grown by this fraction of its longer side per side
+handkit:              # the project's networks from training runs
+  detector: ???            # detection checkpoint (.ckpt) or its handkit-export .onnx
+  pose: ???                # 3DHandPoseNet checkpoint (.ckpt)
+  classifier: null         # HandClasNet checkpoint (not built yet)
+  score_threshold: 0.3
+  max_hands: 2
+  precision: fp32          # fp32 | bf16 (autocast; fast only on CPUs with native bf16)
+  bone_mm: null            # the pilot's reference-bone length, mm (null: the hand model's)

@@ -1,0 +1,55 @@
+"""The ``handkit`` capture backend: the project's trained networks, frame -> detector -> crop ->
+3DHandPoseNet (-> HandClasNet, when a classifier is given: a later issue fills that slot)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from handkit.capture.backends._registry import register_backend
+from handkit.capture.estimators import load_detector, load_estimator
+from handkit.capture.types import Frame, HandDetection
+
+_SIDE_NAMES = {0: "left", 1: "right", -1: "unknown"}
+
+
+@register_backend("handkit")
+class HandkitNets:
+    """Detector + 3D pose (+ gesture) from handkit training runs.
+
+    detector: a detection checkpoint (``.ckpt``; DuHandLocNet gives sides from the body, a
+    two-class CenterNet / HandDetNet from its classes, a one-class one gives ``unknown``) or its
+    ``handkit-export`` ONNX file (run by ONNX Runtime). pose: a 3DHandPoseNet checkpoint.
+    classifier: a HandClasNet checkpoint (not available yet: must be null). score_threshold:
+    detections kept. max_hands: at most this many, best first. precision: ``fp32`` | ``bf16``
+    (torch networks). bone_mm: the pilot's reference-bone length in mm (null: the hand model's).
+
+    The hands of a frame are cropped and posed as one batch. ``timings`` accumulates the seconds
+    spent per stage (``detect``, ``pose``).
+    """
+
+    def __init__(self, detector: str, pose: str, classifier: str | None = None, score_threshold: float = 0.3,
+                 max_hands: int = 2, precision: str = "fp32", bone_mm: float | None = None):
+        if classifier is not None:
+            raise ValueError("backend.classifier: HandClasNet is not built yet; leave it null")
+        self.detector = load_detector(detector, score_threshold, top_k=max(10, max_hands), precision=precision)
+        self.pose = load_estimator(pose, precision)
+        self.max_hands = max_hands
+        self.bone_mm = bone_mm
+        self.timings = {"detect": 0.0, "pose": 0.0}
+        self.name = (f"handkit detector={Path(detector).name} pose={Path(pose).name} precision={precision}")
+
+    def detect(self, frame: Frame) -> list[HandDetection]:
+        start = time.perf_counter()
+        boxes, scores, sides = self.detector.detect(frame.rgb)
+        order = np.argsort(-scores)[: self.max_hands]
+        boxes, scores, sides = boxes[order], scores[order], [_SIDE_NAMES[int(s)] for s in sides[order]]
+        mid = time.perf_counter()
+        self.timings["detect"] += mid - start
+        if not len(boxes):
+            return []
+        kp3d_rel, kp2d = self.pose.estimate(frame.rgb, boxes, sides, self.bone_mm)
+        self.timings["pose"] += time.perf_counter() - mid
+        return [HandDetection(b, s, float(p), uv, rel) for b, s, p, uv, rel in zip(boxes, sides, scores, kp2d, kp3d_rel)]

@@ -1,0 +1,246 @@
+"""The trained handkit networks as capture stages: a hand :class:`Detector` (checkpoint or ONNX)
+and a :class:`PoseEstimator` (3DHandPoseNet), with the crop step shared with training.
+
+Crop step: a hand box -> the square crop :func:`handkit.data.transforms.crop_hand` makes for
+training (``crop_enlarge`` of the run), left hands mirrored into right hands when the network was
+trained on ``canonical_side="right"``, ImageNet normalisation; :func:`crop_to_image` maps crop
+pixels back. Units: image / crop px (pixel centres at integers), mm.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import pickle
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+from torch import nn
+
+from handkit.checkpoints import run_config_of
+from handkit.codecs.heatmap import from_heatmap_coords
+from handkit.data.transforms import crop_hand, letterbox_affine, mirror_crop, to_tensor_image, warp_boxes
+from handkit.hand.kinematics import forward_kinematics
+from handkit.models import create_model
+from handkit.skeleton import REFERENCE_BONES, WRIST
+
+#: Execution paths of a torch network: fp32 eager, or bf16 autocast (fast only where the CPU has
+#: native bf16: :func:`handkit.config.cpu_has_native_bf16`).
+PRECISIONS = ("fp32", "bf16")
+#: Sizes of the untrained stand-in pose network (the CPU preset's 3DHandPoseNet).
+UNTRAINED_SIZES = {"cascade": True, "num_stacks": 2, "channels": 32, "hourglass_depth": 3, "input_size": 64,
+                   "part_channels": 16, "fc_hidden": 128, "dropout": 0.1}
+
+
+def _autocast(precision: str):
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    return torch.autocast("cpu", dtype=torch.bfloat16) if precision == "bf16" else contextlib.nullcontext()
+
+
+def load_run_network(ckpt_path: str | Path, what: str) -> tuple[nn.Module, dict]:
+    """The network of a handkit training checkpoint and its run config (a plain dict).
+
+    The run's ``config.yaml`` (in a folder above the checkpoint) rebuilds the network; only its
+    ``model.*`` weights are loaded, strictly, with ``torch.load(weights_only=True)``: tensors and
+    plain containers only, so a crafted checkpoint cannot run code. ``what`` names the setting in errors.
+    """
+    ckpt = Path(ckpt_path)
+    if not ckpt.is_file():
+        raise FileNotFoundError(f"{what}: {ckpt} not found")
+    try:
+        config = run_config_of(ckpt)
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"{what}: {e}") from e
+    run = OmegaConf.to_container(OmegaConf.load(config), resolve=True)
+    net = create_model(**{k: v for k, v in run["model"].items() if k != "_target_"})
+    try:
+        saved = torch.load(ckpt, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        raise ValueError(
+            f"{what}: {ckpt} holds objects other than tensors and plain containers; refusing to "
+            f"unpickle it (torch.load weights_only=True): {str(e).splitlines()[0]}"
+        ) from e
+    except (RuntimeError, EOFError, OSError) as e:
+        raise ValueError(f"{what}: {ckpt} is not a readable torch checkpoint ({e})") from e
+    state = saved.get("state_dict") if isinstance(saved, dict) else None
+    weights = {k.removeprefix("model."): v for k, v in (state or {}).items() if k.startswith("model.")}
+    if not weights:
+        raise ValueError(f"{what}: {ckpt} has no 'state_dict' with 'model.*' weights (not a handkit checkpoint)")
+    net.load_state_dict(weights)
+    return net.eval(), run
+
+
+# --------------------------------------------------------------------------- detector
+@dataclasses.dataclass
+class Detector:
+    """A CenterNet-family hand detector on whole frames.
+
+    ``detect(rgb (H, W, 3) uint8)`` letterboxes the frame into ``input_size``² exactly as the
+    detection DataModule does for evaluation, runs the network + decoding (torch, or ONNX Runtime
+    for an exported ``.onnx``), keeps the detections scoring >= ``score_threshold`` and returns
+    ``boxes`` (N, 4) xyxy image px, ``scores`` (N,), ``sides`` (N,) int (0 left, 1 right, -1
+    unknown: DuHandLocNet's body assignment, else the class of a two-class head, else unknown).
+    """
+
+    input_size: int
+    score_threshold: float
+    source: str
+    _run: object = dataclasses.field(repr=False)
+
+    def detect(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        affine = letterbox_affine(rgb.shape[1], rgb.shape[0], self.input_size)
+        image = cv2.warpAffine(rgb, affine, (self.input_size, self.input_size), flags=cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_CONSTANT)
+        boxes, scores, sides = self._run(to_tensor_image(image)[None])
+        keep = scores >= self.score_threshold
+        inverse = np.linalg.inv(np.vstack([affine, [0.0, 0.0, 1.0]]))[:2]
+        return warp_boxes(inverse, boxes[keep]), scores[keep], sides[keep]
+
+
+def load_detector(path: str | Path, score_threshold: float = 0.3, top_k: int = 10,
+                  precision: str = "fp32") -> Detector:
+    """A :class:`Detector` from a detection training checkpoint (``.ckpt``, torch at ``precision``)
+    or an ``handkit-export`` ONNX file (``.onnx``, ONNX Runtime; its own top-k)."""
+    path = Path(path)
+    if path.suffix == ".onnx":
+        import onnxruntime as ort
+
+        if not path.is_file():
+            raise FileNotFoundError(f"detector: {path} not found")
+        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        meta = session.get_modelmeta().custom_metadata_map
+        names = [o.name for o in session.get_outputs()]
+        two_class = meta.get("num_classes") == "2"
+        size = int(meta["input_size"].split("x")[0])
+
+        def run_onnx(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            out = dict(zip(names, session.run(None, {session.get_inputs()[0].name: x})))
+            sides = out["sides"] if "sides" in out else out["classes"] if two_class else np.full_like(out["classes"], -1)
+            return out["boxes"][0], out["scores"][0], sides[0]
+
+        return Detector(size, score_threshold, str(path.resolve()), run_onnx)
+    net, _ = load_run_network(path, "detector")
+    from handkit.export import DetectorWithDecoding
+
+    wrapper = DetectorWithDecoding(net, top_k).eval()
+
+    @torch.no_grad()
+    def run_torch(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        with _autocast(precision):
+            out = dict(zip(wrapper.output_names, wrapper(torch.from_numpy(x))))
+        classes = out["classes"]
+        sides = out.get("sides", classes if net.num_classes == 2 else torch.full_like(classes, -1))
+        return out["boxes"][0].numpy(), out["scores"][0].numpy(), sides[0].numpy()
+
+    return Detector(int(net.input_size), score_threshold, str(path.resolve()), run_torch)
+
+
+# --------------------------------------------------------------------------- 3D pose
+def reference_bone_mm(bone: str) -> float:
+    """Length (mm) of the reference bone ``bone`` of the project's hand model at scale 1 (the prior
+    that turns normalised joints into mm when the pilot's hand was not measured)."""
+    joints, _ = forward_kinematics(np.zeros((5, 4)))
+    i, j = REFERENCE_BONES[bone]
+    return float(np.linalg.norm(joints[i] - joints[j]))
+
+
+def crop_to_image(uv: np.ndarray, affine: np.ndarray) -> np.ndarray:
+    """(..., 2) crop px -> image px; the inverse of a :func:`~handkit.data.transforms.crop_hand`
+    affine (a scale + shift)."""
+    return (uv - affine[:, 2]) / np.diag(affine[:, :2])
+
+
+@dataclasses.dataclass
+class PoseEstimator:
+    """A 3DHandPoseNet with the crop / normalisation settings it was trained with.
+
+    ``network(images (B, 3, S, S)) -> {"heatmaps": [(B, 21, S/stride, S/stride), ...], "kp3d_norm": (B, 21, 3)}``
+    with joints root-relative and divided by the ``scale_bone`` length. ``trained`` is False for the
+    randomly initialised stand-in. ``precision``: see :data:`PRECISIONS`.
+    """
+
+    network: nn.Module
+    input_size: int
+    heatmap_stride: int
+    crop_enlarge: float
+    scale_bone: str
+    canonical_side: str | None
+    trained: bool
+    source: str
+    precision: str = "fp32"
+
+    def crops(self, rgb: np.ndarray, boxes: np.ndarray, sides: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The network's crops of the hands ``boxes`` (N, 4) image px of sides ``sides`` ->
+        (crops (N, S, S, 3) uint8, affines (N, 2, 3), mirrored (N,) bool). A hand of unknown side is
+        not mirrored (treated as the canonical side)."""
+        crops, affines, mirrored = [], [], []
+        for box, side in zip(boxes, sides):
+            crop, _, affine = crop_hand(rgb, np.zeros((0, 2)), box, self.input_size, self.crop_enlarge)
+            flip = self.canonical_side is not None and side in ("left", "right") and side != self.canonical_side
+            if flip:
+                crop, _ = mirror_crop(crop, np.zeros((0, 2)))
+            crops.append(crop)
+            affines.append(affine)
+            mirrored.append(flip)
+        size = self.input_size
+        return (np.stack(crops) if crops else np.zeros((0, size, size, 3), np.uint8),
+                np.stack(affines) if affines else np.zeros((0, 2, 3)), np.array(mirrored, bool))
+
+    @torch.no_grad()
+    def predict(self, crops: np.ndarray, batch: int = 64) -> tuple[np.ndarray, np.ndarray]:
+        """Crops (N, S, S, 3) uint8 -> (normalised root-relative joints (N, 21, 3), heatmap-argmax
+        joints (N, 21, 2) crop px), both as seen in the (possibly mirrored) crop."""
+        joints, uv = [np.zeros((0, 21, 3))], [np.zeros((0, 21, 2))]
+        for k in range(0, len(crops), batch):
+            x = torch.from_numpy(np.stack([to_tensor_image(c) for c in crops[k: k + batch]]))
+            with _autocast(self.precision):
+                out = self.network(x)
+            heat = out["heatmaps"][-1].float()  # (B, 21, h, w)
+            flat = heat.flatten(2).argmax(-1)
+            xy = torch.stack([flat % heat.shape[-1], flat // heat.shape[-1]], -1).double().numpy()
+            uv.append(from_heatmap_coords(xy, self.heatmap_stride))
+            joints.append(out["kp3d_norm"].double().numpy())
+        return np.concatenate(joints), np.concatenate(uv)
+
+    def lift(self, norm: np.ndarray, uv: np.ndarray, affines: np.ndarray, mirrored: np.ndarray,
+             bone_mm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict`'s outputs of :meth:`crops` -> (kp3d_rel (N, 21, 3) mm, wrist at the origin,
+        in the camera's axes; kp2d (N, 21, 2) image px), undoing the mirror. ``bone_mm``: the
+        pilot's reference-bone length (default :func:`reference_bone_mm`, the hand model's)."""
+        size = self.input_size
+        norm = np.where(mirrored[:, None, None], norm * [-1.0, 1.0, 1.0], norm)
+        uv = np.where(mirrored[:, None, None], np.stack([size - 1 - uv[..., 0], uv[..., 1]], -1), uv)
+        rel = norm * (reference_bone_mm(self.scale_bone) if bone_mm is None else bone_mm)
+        kp2d = np.stack([crop_to_image(p, a) for p, a in zip(uv, affines)]) if len(uv) else uv
+        return rel - rel[:, WRIST: WRIST + 1], kp2d
+
+    def estimate(self, rgb: np.ndarray, boxes: np.ndarray, sides: list[str],
+                 bone_mm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """3D pose of the hands ``boxes`` (N, 4) of sides ``sides`` in one frame (one batch) ->
+        (kp3d_rel (N, 21, 3) mm, kp2d (N, 21, 2) image px); see :meth:`lift`."""
+        crops, affines, mirrored = self.crops(rgb, boxes, sides)
+        norm, uv = self.predict(crops)
+        return self.lift(norm, uv, affines, mirrored, bone_mm)
+
+
+def untrained_estimator(seed: int = 0, crop_enlarge: float = 1.2) -> PoseEstimator:
+    """A randomly initialised CPU-preset 3DHandPoseNet (64² crops): a stand-in that makes the loop run."""
+    torch.manual_seed(seed)
+    net = create_model("pose3dnet", **UNTRAINED_SIZES)
+    return PoseEstimator(net.eval(), UNTRAINED_SIZES["input_size"], net.heatmap_stride, crop_enlarge,
+                         "middle_mcp_pip", "right", trained=False, source="untrained")
+
+
+def load_estimator(ckpt_path: str | Path, precision: str = "fp32", what: str = "pose checkpoint") -> PoseEstimator:
+    """The network of a :class:`~handkit.tasks.pose3d.Pose3DTask` checkpoint (:func:`load_run_network`;
+    ``what`` names the setting in errors) with its run's crop settings (input size, crop
+    enlargement, canonical side, scale bone)."""
+    net, run = load_run_network(ckpt_path, what)
+    data = run["data"]
+    return PoseEstimator(net, int(data["input_size"]), int(net.heatmap_stride), float(data["crop_enlarge"]),
+                         data["scale_bone"], data.get("canonical_side"), trained=True,
+                         source=str(Path(ckpt_path).resolve()), precision=precision)

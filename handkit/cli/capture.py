@@ -1,0 +1,57 @@
+"""``handkit-capture``: images, a video, a webcam, a dataset or a RealSense bag -> tracked, filtered
+per-hand records (JSON Lines) + an annotated video, with the MediaPipe or the handkit backend.
+
+    handkit-capture source=clip.mp4                                   # MediaPipe Hands (pretrained)
+    handkit-capture source=0 max_frames=300                           # webcam 0
+    handkit-capture source=clip.mp4 backend=handkit \\
+        backends.handkit.detector=runs/.../det/last.ckpt backends.handkit.pose=runs/.../pose/last.ckpt
+
+Per run it writes into ``paths.output_dir``: ``config.yaml``, ``records.jsonl`` (the stream
+``handkit-teleop pilot=recorded`` plays), ``annotated.mp4`` and ``summary.json`` (frames, records
+per side, misses, per-stage ms per frame).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from handkit.capture.pipeline import open_capture_source, pipeline_from_settings, run_capture
+from handkit.config import CONF_DIR, register_resolvers
+from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
+
+log = logging.getLogger(__name__)
+register_resolvers()
+
+
+def capture(cfg: DictConfig) -> dict[str, Any]:
+    """One capture run: source -> chain -> records + annotated output + summary in the run folder."""
+    out_dir = claim_run_dir(cfg.paths.output_dir, "handkit-capture")
+    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    settings = OmegaConf.to_container(cfg, resolve=True)
+    source, frames, count = open_capture_source(settings["source"], float(cfg.fps), cfg.max_frames)
+    described = source.describe()
+    pipeline = pipeline_from_settings(settings, float(source.fps))
+    annotated = None if cfg.annotated is None else out_dir / cfg.annotated
+    path = described.get("path")
+    summary = run_capture(pipeline, frames, out_dir / cfg.records, annotated, header={"source": described},
+                          inputs=[path] if path and not str(path).startswith("camera") else [], frame_count=count)
+    summary = {"source": described, "records_file": cfg.records, "annotated": cfg.annotated, **summary}
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    log.info("%d frames, records left %d / right %d, %.1f frames/s -> %s", summary["frames"],
+             summary["records"]["left"], summary["records"]["right"], summary["fps"], out_dir)
+    return summary
+
+
+@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="capture")
+def main(cfg: DictConfig) -> None:
+    exit_cleanly_on_sigterm()
+    capture(cfg)
+
+
+if __name__ == "__main__":
+    main()

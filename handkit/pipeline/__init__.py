@@ -1,1 +1,0 @@
-"""Capture pipeline data: the per-hand record stream (:mod:`handkit.pipeline.records`)."""
