@@ -8,8 +8,9 @@ PYTEST_ARGS ?=
 
 DET_RUNS ?= runs/demo_detection
 TELEOP_RUNS ?= runs/demo_teleop
+CAPTURE_RUNS ?= runs/demo_capture
 
-.PHONY: install demo demo-detection demo-teleop test test-slow bench clean-runs
+.PHONY: install demo demo-detection demo-teleop demo-capture test test-slow bench clean-runs
 
 install: $(STAMP)
 
@@ -42,6 +43,21 @@ demo-detection: install
 
 # Scripted pilots through the mapping, IK and MuJoCo -> reports/teleop_b8.md (a few minutes);
 # add the closed loop with TELEOP_CKPT=runs/demo_pose3d/3_pose3d_full/checkpoints/last.ckpt
+# A rendered two-hand clip -> handkit-capture with MediaPipe, and with briefly trained handkit networks
+# (DuHandLocNet two-class + 3DHandPoseNet, CPU preset, 150 steps each) -> records + annotated videos
+demo-capture: install
+	rm -rf $(CAPTURE_RUNS)
+	$(BIN)/handkit-data synth-video --out $(CAPTURE_RUNS)/clip.mp4 --truth $(CAPTURE_RUNS)/clip_truth.jsonl --seconds 3
+	$(BIN)/handkit-capture source=$(CAPTURE_RUNS)/clip.mp4 hydra.run.dir=$(CAPTURE_RUNS)/capture_mediapipe
+	$(BIN)/handkit-train experiment=det_duhandlocnet_sides preset=cpu trainer.max_steps=150 trainer.val_check_interval=150 \
+		hydra.run.dir=$(CAPTURE_RUNS)/train_detector
+	$(BIN)/handkit-train experiment=pose3d_full preset=cpu trainer.max_steps=150 trainer.val_check_interval=150 \
+		hydra.run.dir=$(CAPTURE_RUNS)/train_pose
+	$(BIN)/handkit-capture source=$(CAPTURE_RUNS)/clip.mp4 backend=handkit \
+		backends.handkit.detector=$(CAPTURE_RUNS)/train_detector/checkpoints/last.ckpt \
+		backends.handkit.pose=$(CAPTURE_RUNS)/train_pose/checkpoints/last.ckpt hydra.run.dir=$(CAPTURE_RUNS)/capture_handkit
+	$(BIN)/handkit-teleop pilot=capture pilot.source=$(CAPTURE_RUNS)/clip.mp4 hydra.run.dir=$(CAPTURE_RUNS)/teleop_mediapipe
+
 demo-teleop: install
 	rm -rf $(TELEOP_RUNS)
 	$(BIN)/handkit-teleop scenario=circle hydra.run.dir=$(TELEOP_RUNS)/circle_T5

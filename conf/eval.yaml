@@ -1,13 +1,27 @@
 # handkit-eval ckpt_path=runs/.../checkpoints/last.ckpt [data=...] [split=test]
 # Rebuilds the network, task and data from the run's saved config.yaml (in a folder above the
 # checkpoint), evaluates one split and writes metrics.json in the output folder.
+# handkit-eval backend=mediapipe protocol=freihand data=pose3d_folder data.root=DIR [split=test]
+# scores a capture backend (conf/capture/backends.yaml) on the split's full images instead.
 defaults:
   - paths: default
   - hydra: default
   - data: null           # a data config (e.g. data=synth_crops); default: the run's own data config
   - protocol: as_trained # pose: rhd | rhd_minimal_hand | freihand | do_ed; detection: egohands | oxford; or single keys
+  - capture/backends@backends  # per-backend settings, used with backend=...
   - _self_
 
-ckpt_path: ???
+ckpt_path: ???           # the checkpoint to evaluate (not with backend=...)
 split: test
 seed: 0
+backend: null            # a capture backend (mediapipe | handkit) to score instead of a checkpoint; needs data=...
+backends:
+  mediapipe:
+    static_image_mode: true  # dataset images are unrelated: detect every image afresh
+backend_eval:            # backend=... only (handkit.capture.evaluate)
+  iou_gate: 0.1          # a detection may match a ground-truth hand whose box it overlaps by this IoU ...
+  wrist_gate: 0.5        # ... or whose annotated wrist is within this fraction of the box's longer side
+  pck2d_thr: 0.2         # 2D PCK threshold, fraction of the ground-truth box's longer side (MMPose)
+  auc2d_norm_px: 30.0    # 2D AUC: thresholds 0 .. norm px (MMPose AUC)
+  auc2d_thresholds: 20
+  max_images: null       # score only the split's first N images (a quick look)

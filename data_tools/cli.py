@@ -1,5 +1,5 @@
-"""``handkit-data``: dataset tools (validate, stats, preview, synth, convert, COCO import / export,
-fit-fk-ratio).
+"""``handkit-data``: dataset tools (validate, stats, preview, synth, synth-video, convert, COCO
+import / export, fit-fk-ratio).
 
 Each subcommand is one ``_add_<name>(subparsers)`` function that declares its arguments and sets
 ``func`` to the handler ``(args, console) -> exit code``; add a new one to :data:`SUBCOMMANDS`.
@@ -241,8 +241,32 @@ def _add_fit_fk_ratio(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_fit_fk_ratio)
 
 
-SUBCOMMANDS = (_add_validate, _add_stats, _add_preview, _add_synth, _add_convert, _add_export_coco,
-               _add_import_coco, _add_fit_fk_ratio)
+def _synth_video(args: argparse.Namespace, console: Console) -> int:
+    from data_tools.synth_video import write_synth_video
+
+    done = write_synth_video(args.out, args.seconds, args.size, args.shape, args.gesture, seed=args.seed,
+                             truth=args.truth, force=args.force)
+    _say(console, f"wrote {done['out']}: {done['frames']} frames of {done['size']}² px at {done['fps']:g} frames/s"
+                  + (f", truth {done['truth']}" if done["truth"] else ""))
+    return 0
+
+
+def _add_synth_video(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("synth-video", help="render a synthetic two-hand clip (video + its truth records) "
+                       "for handkit-capture")
+    p.add_argument("--out", required=True, help="video file (.mp4 or .avi)")
+    p.add_argument("--seconds", type=float, default=2.0, help="clip length, s (30 frames/s)")
+    p.add_argument("--size", type=int, default=256, help="frame side, px")
+    p.add_argument("--shape", default="circle", help="the path both hands trace: circle, square, figure8")
+    p.add_argument("--gesture", default="5", help="the hand gesture held (handkit.hand.gestures)")
+    p.add_argument("--seed", type=int, default=0, help="background / light / noise seed")
+    p.add_argument("--truth", default=None, metavar="FILE.jsonl", help="also write the drawn hands as records")
+    _add_force(p, "overwrite --out even if no handkit tool wrote it")
+    p.set_defaults(func=_synth_video)
+
+
+SUBCOMMANDS = (_add_validate, _add_stats, _add_preview, _add_synth, _add_synth_video, _add_convert,
+               _add_export_coco, _add_import_coco, _add_fit_fk_ratio)
 
 
 def build_parser() -> argparse.ArgumentParser:
