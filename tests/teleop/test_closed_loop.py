@@ -104,6 +104,36 @@ def test_perception_path_recovers_the_truth_with_an_oracle_network(sequence):
     assert all(r.gesture == "5" and r.score == 1.0 for f in stream for r in f)
 
 
+def test_detector_boxes_replace_the_masks_and_unsided_or_spurious_hands_are_counted(sequence):
+    """A detector (here one that reports the mask boxes, shuffled, with its own sides) feeds the same
+    perception: with its boxes the stream equals the mask-box stream; a hand it gives no side is
+    dropped (missed), one of a side absent from the frame is counted spurious."""
+    from handkit.capture.estimators import Detector
+
+    reference, ref_errors = CL.perceive_sequence(sequence, CL.untrained_estimator(), gesture="5")
+    calls = iter(range(len(sequence.rgb)))
+
+    def run(_x, sides=(1, 0)):
+        i = next(calls)
+        boxes = np.stack([sequence.boxes["right"][i], sequence.boxes["left"][i]])
+        return boxes, np.array([0.9, 0.8]), np.array(sides)
+
+    # the Detector maps its letterboxed boxes back to the image; identity letterbox: input = frame size
+    detector = Detector(sequence.rgb.shape[1], 0.3, "oracle boxes", run)
+    stream, errors = CL.perceive_sequence(sequence, CL.untrained_estimator(), gesture="5", detector=detector)
+    assert errors == ref_errors and errors["hands_spurious"] == 0
+    for got, want in zip(stream, reference):
+        assert sorted(r.side for r in got) == sorted(r.side for r in want)
+        for r in got:
+            w = next(x for x in want if x.side == r.side)
+            np.testing.assert_allclose(r.kp3d, w.kp3d, atol=1e-6)
+    calls = iter(range(len(sequence.rgb)))
+    detector._run = lambda x: run(x, sides=(1, -1))  # the left hand has no side: dropped, so missed
+    stream, errors = CL.perceive_sequence(sequence, CL.untrained_estimator(), gesture="5", detector=detector)
+    assert not any(r.side == "left" for f in stream for r in f)
+    assert errors["hands_missed"] == ref_errors["hands_missed"] + sum(r.side == "left" for f in reference for r in f)
+
+
 def test_closed_loop_run_is_scored_and_flagged_untrained(tmp_path):
     cfg = compose_config("teleop", ["pilot=closed_loop", "robot=ur5_inspire", "scenario.duration_s=1.7"], tmp_path)
     record = teleop(cfg)
