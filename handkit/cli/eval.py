@@ -10,11 +10,24 @@ split name, ``data.splits``) or any other split name of the dataset; an absent s
 The metrics land under the split's name. A protocol declares its task (``protocol.task``) and is
 refused for a run of another task; keys set beside a named protocol are recorded in its name
 (``rhd_hand3d [alignment=procrustes]``), so a report never mistakes the variant for the original.
+
+``backend=mediapipe`` (any capture backend of ``conf/capture/backends.yaml``, settings
+``backends.<name>.*``) scores that backend instead of a checkpoint (no ``ckpt_path``)::
+
+    handkit-eval backend=mediapipe protocol=freihand data=pose3d_folder data.root=/data/freihand_unified split=test
+
+The backend runs on the split's full images with its own detector; each ground-truth hand is matched
+to a detection (:mod:`handkit.capture.evaluate`) and the matched hands are scored with the pose3d
+protocol (``protocol=as_trained``: the pose3d task's default metric, ``conf/task/pose3d.yaml``) and
+the 2D metrics; the hands it missed are counted beside them (``detection_rate``, ``hands_missed``).
+The record is a ``Pose3DTask`` record (the pose tables read it) with ``experiment`` the backend's
+name, ``method`` / ``label`` saying which method it is, and the backend's settings in ``summary``.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +40,7 @@ from handkit.cli.common import build_trainer, run_record, setup_run
 from handkit.config import CONF_DIR, build, register_resolvers
 from handkit.metrics.record import split_stage_metrics, write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
+from handkit.skeleton import NUM_HAND_JOINTS
 
 register_resolvers()
 
@@ -39,6 +53,13 @@ def _plain(v: Any) -> Any:
     return OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v
 
 
+def _subject(cfg: DictConfig) -> str:
+    """What is being evaluated, for messages: the checkpoint, or ``backend=<name>``."""
+    if cfg.get("backend") is not None:
+        return f"backend={cfg.backend}"
+    return str(cfg.ckpt_path)
+
+
 def protocol_settings(cfg: DictConfig, run_task: str, run_metric: DictConfig) -> dict[str, Any]:
     """The metric settings to merge over the run's: the chosen protocol's keys (checked against the
     run's task and metric keys), with ``name`` extended by every key that differs from the protocol file."""
@@ -46,7 +67,7 @@ def protocol_settings(cfg: DictConfig, run_task: str, run_metric: DictConfig) ->
     declared = chosen.pop("task", None)
     choice = HydraConfig.get().runtime.choices.get("protocol") if HydraConfig.initialized() else None
     if declared is not None and declared != run_task:
-        raise ValueError(f"protocol={choice} is a {declared} protocol; {cfg.ckpt_path} is a {run_task} run")
+        raise ValueError(f"protocol={choice} is a {declared} protocol; {_subject(cfg)} is a {run_task} run")
     unknown = sorted(set(chosen) - set(run_metric))
     if unknown:
         raise ValueError(f"protocol keys {unknown} are not settings of this {run_task} run's metric "
@@ -82,6 +103,8 @@ def _renamed(stages: dict[str, Any], old: str, new: str) -> dict[str, Any]:
 
 
 def evaluate(cfg: DictConfig) -> dict:
+    if cfg.get("backend") is not None:
+        return evaluate_backend_run(cfg)
     ckpt = Path(cfg.ckpt_path)
     if not ckpt.is_file():
         raise FileNotFoundError(f"{ckpt}: checkpoint not found")
@@ -114,6 +137,97 @@ def evaluate(cfg: DictConfig) -> dict:
     record = run_record(run_cfg, datamodule, task, split_stage_metrics(trainer.callback_metrics), summary)
     record["metrics"] = _renamed(record["metrics"], "test", split)
     record["curves"] = _renamed(record["curves"], "test", split)
+    write_metrics(cfg.paths.output_dir, record)
+    return record
+
+
+def backend_metric(cfg: DictConfig) -> dict[str, Any]:
+    """The pose3d protocol a backend is scored by: the pose3d task's default ``metric``
+    (``conf/task/pose3d.yaml``, root joint and scale bone from ``data``) with the chosen protocol's keys
+    over it (:func:`protocol_settings`: a detection protocol is refused, changed keys are named)."""
+    metric = OmegaConf.load(Path(CONF_DIR) / "task" / "pose3d.yaml").metric
+    with open_dict(metric):
+        metric.root_joint = cfg.data.get("root_joint", "middle_mcp")
+        metric.scale_bone = cfg.data.get("scale_bone", "middle_mcp_pip")
+    metric = OmegaConf.merge(metric, protocol_settings(cfg, "pose3d", metric))
+    return OmegaConf.to_container(metric, resolve=True)
+
+
+def evaluate_backend_run(cfg: DictConfig) -> dict:
+    """``handkit-eval backend=<name>``: score a capture backend on one split (see the module notes)."""
+    from handkit.capture.backends import create_backend, list_backends
+    from handkit.capture.evaluate import BACKEND_LABELS, BACKEND_NOTES, evaluate_backend
+    from handkit.data.datamodule import ensure_dataset
+
+    name = str(cfg.backend)
+    if name not in list_backends():
+        raise ValueError(f"backend={name}: not a capture backend (registered: {list_backends()})")
+    if not OmegaConf.is_missing(cfg, "ckpt_path") and cfg.get("ckpt_path") is not None:
+        raise ValueError(f"backend={name} evaluates the backend, not a checkpoint; drop ckpt_path={cfg.ckpt_path}")
+    if cfg.get("data") is None:
+        raise ValueError(f"backend={name} needs a dataset: data=pose3d_folder data.root=DIR (a converted "
+                         "unified-format dataset with 3D hand joints)")
+    settings = _plain((cfg.get("backends") or {}).get(name)) or {}
+    metric = backend_metric(cfg)
+    split = str(cfg.split)
+    dataset_split = _dataset_split(cfg, split)
+    opts = _plain(cfg.get("backend_eval")) or {}
+    claim_run_dir(cfg.paths.output_dir, "handkit-eval")
+    root = ensure_dataset(cfg.data.root, _plain(cfg.data.get("synth")))
+    _check_split(root, dataset_split)
+    backend = create_backend(name, **settings)
+    try:
+        result = evaluate_backend(backend, root, dataset_split, metric,
+                                  min_kp3d=int(cfg.data.get("min_kp3d", NUM_HAND_JOINTS)), **opts)
+    finally:
+        close = getattr(backend, "close", None)
+        if close is not None:
+            close()
+    counts = result["counts"]
+    stage: dict[str, float] = {}
+    curves: dict[str, Any] = {}
+    summary_extra: dict[str, Any] = {}
+    if result["pose3d"] is not None:
+        p3 = result["pose3d"]
+        stage.update({k: v for k, v in p3.items() if isinstance(v, float)})
+        curves[split] = {"thresholds_mm": p3["thresholds_mm"], "pck_curve": p3["pck_curve"]}
+        summary_extra["pose3d_samples"] = p3["num_samples"]
+        summary_extra["pose3d_points"] = p3["num_points"]
+    if result["pose2d"] is not None:
+        p2 = result["pose2d"]
+        stage.update({k: v for k, v in p2.items() if isinstance(v, float)})
+        summary_extra["pose2d_protocol"] = p2["protocol"]
+        summary_extra["pck2d_per_joint"] = p2["pck2d_per_joint"]
+        summary_extra["pose2d_points"] = p2["num_points"]
+    stage.update({k: float(v) for k, v in counts.items()})
+    label = BACKEND_LABELS.get(name, f"capture backend {name}")
+    record = {
+        "task": "Pose3DTask",
+        "experiment": name,
+        "method": getattr(backend, "name", name),
+        "label": label,
+        "backend": name,
+        "dataset": str(root),
+        "protocol": metric,
+        "metrics": {split: {k: v for k, v in stage.items() if math.isfinite(v)}},
+        "curves": curves,
+        "speed": {"backend_ms_per_image": 1000.0 * result["seconds_per_image"], "threads": 1},
+        "summary": {
+            "evaluation": "capture backend",
+            "method": getattr(backend, "name", name),
+            "label": label,
+            "note": BACKEND_NOTES.get(name, "a capture backend on the full image, its own detections"),
+            "backend": name,
+            "backend_settings": settings,
+            "split": split,
+            "dataset_split": dataset_split,
+            "data": _plain(cfg.data),
+            "counts": counts,
+            "matching": result["matching"],
+            "prediction": result["prediction"],
+            **summary_extra,
+        },
+    }
     write_metrics(cfg.paths.output_dir, record)
     return record
 

@@ -265,6 +265,28 @@ def _total(records: Sequence[dict[str, Any]]) -> int:
     return len(records) + len(getattr(records, "skipped", []))
 
 
+def is_backend_record(rec: dict[str, Any]) -> bool:
+    """True for a ``handkit-eval backend=...`` record (a capture backend such as MediaPipe scored on
+    the dataset), which is another method's row, not one of the project's runs."""
+    return rec.get("backend") is not None or (rec.get("summary") or {}).get("evaluation") == "capture backend"
+
+
+def backend_row_label(rec: dict[str, Any], m: dict[str, Any]) -> tuple[str, str]:
+    """A backend record's row label (its label, method and the hands it found) and its notes line."""
+    name = rec.get("label") or f"capture backend {rec.get('backend')}"
+    method = rec.get("method") or (rec.get("summary") or {}).get("method")
+    found, total = m.get("hands_matched"), m.get("hands_total")
+    counted = found is not None and total is not None
+    label = name + (f" [{method}]" if method else "") + (f", {found:.0f}/{total:.0f} hands found" if counted else "")
+    summary = rec.get("summary") or {}
+    what = summary.get("note") or "another method, with its own detector"
+    rate = m.get("detection_rate")
+    misses = (f"its numbers are over the {found:.0f} of {total:.0f} hands it found (detection rate {rate:.3f}); "
+              f"the {m.get('hands_missed', total - found):.0f} missed hands are not in its averages"
+              if counted and rate is not None else "the hands it missed are not counted in this record")
+    return label, f"{label}: {what}; run on the full images (no ground-truth crop); {misses}."
+
+
 def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "test", force: bool = False) -> list[Path]:
     """Paper A Fig. 9 ablation: one row per pose run (other tasks are skipped), the paper's 3D PCK
     beside ours, a mean-pose row, and a PCK-curve plot (``pose3d_ablation.png``). Runs scored under
@@ -273,15 +295,25 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
     runs, skipped = select_runs(records, "ablation", "Pose3DTask", stage)
     common_protocol(runs, "ablation")
     order = list(POSE3D_ABLATION_FIG9)
-    runs = sorted(runs, key=lambda r: (order.index(r["experiment"]) if r["experiment"] in order else len(order),
+    runs = sorted(runs, key=lambda r: (is_backend_record(r),
+                                       order.index(r["experiment"]) if r["experiment"] in order else len(order),
                                        str(r.get("run_dir"))))
     ours_auc, ours_pck = f"ours: AUC 20-50mm ({stage} split)", f"ours: PCK@20mm ({stage} split)"
     ours_mean, ours_median = f"ours: mean EPE mm ({stage} split)", f"ours: median EPE mm ({stage} split)"
     paper_col = POSE3D_ABLATION_FIG9_METRIC
-    rows, curves, ordering = [], {}, []
+    rows, curves, ordering, backend_notes = [], {}, [], []
     for rec in runs:
         m, summary = rec["metrics"][stage], rec["summary"]
         exp = rec["experiment"]
+        if is_backend_record(rec):  # another method (e.g. MediaPipe): its own row, never an ablation row
+            label, note = backend_row_label(rec, m)
+            backend_notes.append(note)
+            rows.append({"model": label, "cascade": "", "bone loss": "", "data (ours)": Path(str(rec["dataset"])).name,
+                         ours_auc: m.get("auc_20_50"), ours_pck: m.get("pck@20"), ours_mean: m.get("mean_epe_mm"),
+                         ours_median: m.get("median_epe_mm"), paper_col: None, "steps": None, "params (M)": None})
+            if stage in (rec.get("curves") or {}):
+                curves[label] = rec["curves"][stage]
+            continue
         label = POSE3D_ABLATION_LABELS.get(exp, exp)
         params = summary.get("parameters")
         rows.append(
@@ -330,6 +362,7 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
          "3D PCK and its 20-50 mm AUC as its metrics but not the threshold of this figure); ours are the runs "
          "listed, so compare the ordering of the rows, not the absolute values, unless the data and preset match."),
         ordering_note("our AUC 20-50mm vs the paper's Fig. 9 3D PCK", ordering),
+        *backend_notes,
         *skipped_note(skipped, _total(records)),
         "runs: " + ", ".join(f"`{r['run_dir']}`" for r in runs),
     ]
