@@ -1,5 +1,4 @@
 import numpy as np
-
 import torch
 
 from handkit.codecs.heatmap import encode_heatmaps, to_heatmap_coords

@@ -223,8 +223,8 @@ def test_unreadable_dataset_files_are_named(tmp_path, capsys):
 
 
 def test_metrics_files_and_record_streams_get_the_umask_permissions(tmp_path):
-    from handkit.metrics.record import write_metrics
     from handkit.capture.records import write_records
+    from handkit.metrics.record import write_metrics
 
     old = os.umask(0o022)
     try:

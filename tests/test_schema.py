@@ -55,10 +55,9 @@ def test_atomic_dir_leaves_nothing_on_failure_and_keeps_old_data(tmp_path):
     samples = _samples()
     with S.atomic_dataset_dir(out) as tmp:
         S.write_tables(tmp, S.make_manifest("t", samples), samples, _instances())
-    with pytest.raises(RuntimeError):
-        with S.atomic_dataset_dir(out) as tmp:
-            (tmp / "partial.txt").write_text("half")
-            raise RuntimeError("crash mid-way")
+    with pytest.raises(RuntimeError), S.atomic_dataset_dir(out) as tmp:
+        (tmp / "partial.txt").write_text("half")
+        raise RuntimeError("crash mid-way")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
     assert not (out / "partial.txt").exists()
     assert S.read_dataset(out).manifest["dataset"] == "t"

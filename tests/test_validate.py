@@ -13,8 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 from PIL import Image
 
-from handkit.data import schema
 from data_tools.fixtures.projected_hands import many_hands_dataset
+from handkit.data import schema
 from handkit.data.validate import TRAILER_BYTES, Violation, validate_dataset
 from handkit.skeleton import BODY_FORMAT, NUM_BODY_KEYPOINTS, NUM_HAND_JOINTS
 

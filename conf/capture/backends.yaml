@@ -14,4 +14,5 @@ handkit:              # the project's networks from training runs
   score_threshold: 0.3
   max_hands: 2
   precision: fp32          # fp32 | bf16 (autocast; fast only on CPUs with native bf16)
+  channels_last: false     # NHWC weights and inputs (with bf16: the fastest torch path, reports/capture_latency.md)
   bone_mm: null            # the pilot's reference-bone length, mm (null: the hand model's)

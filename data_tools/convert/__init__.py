@@ -32,7 +32,7 @@ def create_converter(name: str, **options) -> Converter:
 __all__ = ["CONVERTERS", "ConversionError", "Converter", "Record", "Summary", "create_converter", "register_converter", "run_conversion"]
 
 # converter modules register themselves on import
-from data_tools.convert import (  # noqa: E402,F401
+from data_tools.convert import (  # noqa: F401
     dexter_object,
     egodexter,
     egohands,

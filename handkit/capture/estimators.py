@@ -28,7 +28,9 @@ from handkit.models import create_model
 from handkit.skeleton import REFERENCE_BONES, WRIST
 
 #: Execution paths of a torch network: fp32 eager, or bf16 autocast (fast only where the CPU has
-#: native bf16: :func:`handkit.config.cpu_has_native_bf16`).
+#: native bf16: :func:`handkit.config.cpu_has_native_bf16`). Either may run ``channels_last``
+#: (weights and inputs in NHWC: with bf16 on such a CPU the fastest torch path measured,
+#: reports/capture_latency.md).
 PRECISIONS = ("fp32", "bf16")
 #: Sizes of the untrained stand-in pose network (the CPU preset's 3DHandPoseNet).
 UNTRAINED_SIZES = {"cascade": True, "num_stacks": 2, "channels": 32, "hourglass_depth": 3, "input_size": 64,
@@ -101,10 +103,17 @@ class Detector:
         return warp_boxes(inverse, boxes[keep]), scores[keep], sides[keep]
 
 
+def _memory_format(net: nn.Module, channels_last: bool) -> torch.memory_format:
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    net.to(memory_format=fmt)
+    return fmt
+
+
 def load_detector(path: str | Path, score_threshold: float = 0.3, top_k: int = 10,
-                  precision: str = "fp32") -> Detector:
-    """A :class:`Detector` from a detection training checkpoint (``.ckpt``, torch at ``precision``)
-    or an ``handkit-export`` ONNX file (``.onnx``, ONNX Runtime; its own top-k)."""
+                  precision: str = "fp32", channels_last: bool = False) -> Detector:
+    """A :class:`Detector` from a detection training checkpoint (``.ckpt``, torch at ``precision``,
+    NHWC with ``channels_last``) or an ``handkit-export`` ONNX file (``.onnx``, ONNX Runtime; its
+    own top-k)."""
     path = Path(path)
     if path.suffix == ".onnx":
         import onnxruntime as ort
@@ -127,11 +136,13 @@ def load_detector(path: str | Path, score_threshold: float = 0.3, top_k: int = 1
     from handkit.export import DetectorWithDecoding
 
     wrapper = DetectorWithDecoding(net, top_k).eval()
+    fmt = _memory_format(net, channels_last)
+    _autocast(precision)  # checks the name now, not at the first frame
 
     @torch.no_grad()
     def run_torch(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         with _autocast(precision):
-            out = dict(zip(wrapper.output_names, wrapper(torch.from_numpy(x))))
+            out = dict(zip(wrapper.output_names, wrapper(torch.from_numpy(x).contiguous(memory_format=fmt))))
         classes = out["classes"]
         sides = out.get("sides", classes if net.num_classes == 2 else torch.full_like(classes, -1))
         return out["boxes"][0].numpy(), out["scores"][0].numpy(), sides[0].numpy()
@@ -160,7 +171,8 @@ class PoseEstimator:
 
     ``network(images (B, 3, S, S)) -> {"heatmaps": [(B, 21, S/stride, S/stride), ...], "kp3d_norm": (B, 21, 3)}``
     with joints root-relative and divided by the ``scale_bone`` length. ``trained`` is False for the
-    randomly initialised stand-in. ``precision``: see :data:`PRECISIONS`.
+    randomly initialised stand-in. ``precision``: see :data:`PRECISIONS`; ``channels_last``: the
+    crops go in NHWC (the network must have been converted, :func:`load_estimator` does it).
     """
 
     network: nn.Module
@@ -172,6 +184,7 @@ class PoseEstimator:
     trained: bool
     source: str
     precision: str = "fp32"
+    channels_last: bool = False
 
     def crops(self, rgb: np.ndarray, boxes: np.ndarray, sides: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The network's crops of the hands ``boxes`` (N, 4) image px of sides ``sides`` ->
@@ -197,6 +210,8 @@ class PoseEstimator:
         joints, uv = [np.zeros((0, 21, 3))], [np.zeros((0, 21, 2))]
         for k in range(0, len(crops), batch):
             x = torch.from_numpy(np.stack([to_tensor_image(c) for c in crops[k: k + batch]]))
+            if self.channels_last:
+                x = x.contiguous(memory_format=torch.channels_last)
             with _autocast(self.precision):
                 out = self.network(x)
             heat = out["heatmaps"][-1].float()  # (B, 21, h, w)
@@ -235,12 +250,15 @@ def untrained_estimator(seed: int = 0, crop_enlarge: float = 1.2) -> PoseEstimat
                          "middle_mcp_pip", "right", trained=False, source="untrained")
 
 
-def load_estimator(ckpt_path: str | Path, precision: str = "fp32", what: str = "pose checkpoint") -> PoseEstimator:
+def load_estimator(ckpt_path: str | Path, precision: str = "fp32", what: str = "pose checkpoint",
+                   channels_last: bool = False) -> PoseEstimator:
     """The network of a :class:`~handkit.tasks.pose3d.Pose3DTask` checkpoint (:func:`load_run_network`;
     ``what`` names the setting in errors) with its run's crop settings (input size, crop
-    enlargement, canonical side, scale bone)."""
+    enlargement, canonical side, scale bone), run at ``precision`` / ``channels_last``."""
     net, run = load_run_network(ckpt_path, what)
+    _autocast(precision)
+    _memory_format(net, channels_last)
     data = run["data"]
     return PoseEstimator(net, int(data["input_size"]), int(net.heatmap_stride), float(data["crop_enlarge"]),
                          data["scale_bone"], data.get("canonical_side"), trained=True,
-                         source=str(Path(ckpt_path).resolve()), precision=precision)
+                         source=str(Path(ckpt_path).resolve()), precision=precision, channels_last=channels_last)

@@ -8,9 +8,9 @@ Units: px, mm (camera frame: x right, y down, z forward), s.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
-import itertools
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any

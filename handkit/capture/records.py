@@ -54,7 +54,7 @@ import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
@@ -390,9 +390,9 @@ class RecordWriter:
         self._file = None
         self.count = 0
 
-    def __enter__(self) -> RecordWriter:
+    def __enter__(self) -> Self:
         tmp = self._guard.__enter__()
-        self._file = open(tmp, "w", encoding="utf-8")  # noqa: SIM115 (closed in __exit__)
+        self._file = open(tmp, "w", encoding="utf-8")  # closed in __exit__
         self._file.write(json.dumps(self.header) + "\n")
         return self
 

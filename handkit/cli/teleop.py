@@ -33,11 +33,11 @@ from omegaconf import DictConfig, OmegaConf
 
 from handkit.capture.estimators import load_detector
 from handkit.capture.pipeline import open_capture_source, pipeline_from_settings
+from handkit.capture.records import HandRecord, read_records, records_from_dataset
 from handkit.config import CONF_DIR, register_resolvers
 from handkit.data.schema import read_dataset
 from handkit.metrics.record import write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
-from handkit.capture.records import HandRecord, read_records, records_from_dataset
 from handkit.reports.teleop import trajectory_plot
 from handkit.teleop import closed_loop
 from handkit.teleop.mapping import MappingConfig
@@ -124,7 +124,7 @@ def captured_stream(settings: dict[str, Any], fps: float) -> tuple[Stream, dict[
     """``pilot=capture``: the source run through the capture chain, frame by frame, into a stream
     played by frame index at the loop's ``fps`` (a source of another rate is refused, as a recorded
     stream of another rate is), and the capture summary."""
-    source, frames, count = open_capture_source(settings["source"], fps, settings["max_frames"])
+    source, frames, _ = open_capture_source(settings["source"], fps, settings["max_frames"])
     if abs(float(source.fps) - fps) > 1e-6 * fps:
         raise ValueError(f"pilot.source: {settings['source']} runs at {source.fps:g} frames/s but the loop plays "
                          f"at {fps:g} (benchmark.frame_rate); set benchmark.frame_rate={source.fps:g} or resample")

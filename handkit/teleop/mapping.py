@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
+from handkit.capture.records import HandRecord, record_from_kp3d
 from handkit.hand.gestures import GESTURES
 from handkit.hand.joint_geometry import finger_bend_angles, palm_frame, set_finger_bends
 from handkit.hand.kinematics import forward_kinematics
-from handkit.capture.records import HandRecord, record_from_kp3d
 from handkit.rotations import (
     quat_angle,
     quat_inverse,

@@ -28,10 +28,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from handkit.capture.records import HandRecord, record_from_kp3d
 from handkit.hand.gestures import GESTURES
 from handkit.hand.joint_geometry import palm_frame
 from handkit.hand.kinematics import forward_kinematics
-from handkit.capture.records import HandRecord, record_from_kp3d
 from handkit.skeleton import SIDE_SWAP
 from handkit.teleop.mapping import (
     HUMAN_START_FRAME,

@@ -8,16 +8,6 @@ import json
 import numpy as np
 import pytest
 
-from handkit.data.schema import (
-    atomic_dataset_dir,
-    make_manifest,
-    read_dataset,
-    table_from_records,
-    write_tables,
-)
-from handkit.hand.gestures import GESTURES
-from handkit.hand.joint_geometry import palm_frame
-from handkit.hand.kinematics import forward_kinematics
 from handkit.capture.records import (
     MAX_RECORD_GAP_S,
     MAX_STREAM_DURATION_S,
@@ -28,6 +18,16 @@ from handkit.capture.records import (
     records_from_dataset,
     write_records,
 )
+from handkit.data.schema import (
+    atomic_dataset_dir,
+    make_manifest,
+    read_dataset,
+    table_from_records,
+    write_tables,
+)
+from handkit.hand.gestures import GESTURES
+from handkit.hand.joint_geometry import palm_frame
+from handkit.hand.kinematics import forward_kinematics
 from handkit.rotations import quat_to_rotmat
 
 

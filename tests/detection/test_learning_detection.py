@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 
 from handkit.cli.common import setup_run
-from handkit.config import build
 from handkit.cli.train import train
+from handkit.config import build
 from handkit.metrics.record import split_stage_metrics
 from tests.conftest import compose_config
 

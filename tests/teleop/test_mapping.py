@@ -10,11 +10,11 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
+from handkit.capture.records import record_from_kp3d
 from handkit.config import CONF_DIR
 from handkit.hand.gestures import GESTURES
 from handkit.hand.joint_geometry import finger_bend_angles, palm_frame
 from handkit.hand.kinematics import forward_kinematics
-from handkit.capture.records import record_from_kp3d
 from handkit.rotations import quat_angle, quat_multiply, quat_to_rotmat
 from handkit.teleop.mapping import (
     CAMERA_TO_ROBOT,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from handkit.capture.records import FRAME_TIME_TOLERANCE, read_records, write_records
 from handkit.hand.gestures import GESTURES
 from handkit.hand.kinematics import forward_kinematics
-from handkit.capture.records import FRAME_TIME_TOLERANCE, read_records, write_records
 from handkit.skeleton import bone_vectors
 from handkit.teleop.mapping import MappingConfig, TeleopMapper, initial_commands
 from handkit.teleop.pilots import MAX_JITTER_FRACTION, Dropout, frame_times, keyframe_pilot, move_pilot

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from handkit.capture.records import record_to_dict, write_records
 from handkit.cli import report
 from handkit.cli.teleop import teleop
 from handkit.metrics.record import read_metrics
-from handkit.capture.records import record_to_dict, write_records
 from handkit.teleop.mapping import MappingConfig
 from handkit.teleop.pilots import move_pilot
 from handkit.teleop.robot.baxter import ARM_KP

@@ -24,22 +24,25 @@ class HandkitNets:
     ``handkit-export`` ONNX file (run by ONNX Runtime). pose: a 3DHandPoseNet checkpoint.
     classifier: a HandClasNet checkpoint (not available yet: must be null). score_threshold:
     detections kept. max_hands: at most this many, best first. precision: ``fp32`` | ``bf16``
-    (torch networks). bone_mm: the pilot's reference-bone length in mm (null: the hand model's).
+    and channels_last: the torch networks' execution path (bf16 + channels_last is the fastest
+    measured on a CPU with native bf16, ONNX Runtime for small networks: reports/capture_latency.md). bone_mm: the pilot's reference-bone length in mm (null: the hand model's).
 
     The hands of a frame are cropped and posed as one batch. ``timings`` accumulates the seconds
     spent per stage (``detect``, ``pose``).
     """
 
     def __init__(self, detector: str, pose: str, classifier: str | None = None, score_threshold: float = 0.3,
-                 max_hands: int = 2, precision: str = "fp32", bone_mm: float | None = None):
+                 max_hands: int = 2, precision: str = "fp32", channels_last: bool = False,
+                 bone_mm: float | None = None):
         if classifier is not None:
             raise ValueError("backend.classifier: HandClasNet is not built yet; leave it null")
-        self.detector = load_detector(detector, score_threshold, top_k=max(10, max_hands), precision=precision)
-        self.pose = load_estimator(pose, precision)
+        self.detector = load_detector(detector, score_threshold, max(10, max_hands), precision, channels_last)
+        self.pose = load_estimator(pose, precision, channels_last=channels_last)
         self.max_hands = max_hands
         self.bone_mm = bone_mm
         self.timings = {"detect": 0.0, "pose": 0.0}
-        self.name = (f"handkit detector={Path(detector).name} pose={Path(pose).name} precision={precision}")
+        self.name = (f"handkit detector={Path(detector).name} pose={Path(pose).name} precision={precision}"
+                     + (" channels_last" if channels_last else ""))
 
     def detect(self, frame: Frame) -> list[HandDetection]:
         start = time.perf_counter()
