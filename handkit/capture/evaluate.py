@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from handkit.alignment import normalize_root_relative
+from handkit.boxes import box_iou
 from handkit.capture.types import Frame, HandDetection
 from handkit.checks import check_number
 from handkit.data.datamodule import load_rgb
@@ -70,20 +71,6 @@ BACKEND_NOTES: dict[str, str] = {
 }
 MISS_POLICY = ("3D and 2D metrics are over the matched hands only; hands_missed / detection_rate count the "
                "scored hands with no matched detection (not in the averages)")
-
-
-def box_iou(a: np.ndarray, b: np.ndarray) -> float:
-    """IoU of two xyxy boxes (0 when either is empty or not finite)."""
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    if not (np.isfinite(a).all() and np.isfinite(b).all()):
-        return 0.0
-    iw = min(a[2], b[2]) - max(a[0], b[0])
-    ih = min(a[3], b[3]) - max(a[1], b[1])
-    if iw <= 0 or ih <= 0:
-        return 0.0
-    inter = iw * ih
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return float(inter / union) if union > 0 else 0.0
 
 
 def _sides_compatible(gt: str, det: str) -> bool:
@@ -109,7 +96,7 @@ def match_hands(gt_boxes: np.ndarray, gt_sides: Sequence[str], gt_wrists: np.nda
     for g, (box, side, wrist) in enumerate(zip(gt_boxes, gt_sides, gt_wrists)):
         size = float(np.max(box[2:] - box[:2])) if np.isfinite(box).all() else float("nan")
         for d, det in enumerate(detections):
-            iou = box_iou(box, det.box)
+            iou = float(box_iou(box, det.box)[0, 0])
             dist = float(np.linalg.norm(det.kp2d[WRIST] - wrist)) / size if size > 0 else float("nan")
             near = bool(np.isfinite(dist) and dist <= wrist_gate)
             if (iou >= iou_gate and iou > 0) or near:

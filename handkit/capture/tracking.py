@@ -34,22 +34,12 @@ import dataclasses
 
 import numpy as np
 
+from handkit.boxes import box_iou
 from handkit.capture.records import RECORD_SIDES
 from handkit.capture.types import HandDetection
 
 #: Per-side counters of :meth:`HandTracker.counters`.
 TRACK_COUNTERS = ("frames_output", "frames_missed", "reacquisitions", "swaps_corrected")
-
-
-def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of (N, 4) and (M, 4) xyxy px boxes -> (N, M); 0 where the union is empty."""
-    lt = np.maximum(a[:, None, :2], b[None, :, :2])
-    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
-    inter = np.clip(rb - lt, 0, None).prod(axis=2)
-    area_a = (a[:, 2:] - a[:, :2]).clip(0).prod(axis=1)
-    area_b = (b[:, 2:] - b[:, :2]).clip(0).prod(axis=1)
-    union = area_a[:, None] + area_b[None, :] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
 @dataclasses.dataclass

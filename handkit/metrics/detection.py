@@ -33,6 +33,8 @@ import numpy as np
 import torch
 from torchmetrics.detection import MeanAveragePrecision
 
+from handkit.boxes import box_iou
+
 PROTOCOLS = ("coco", "oxford")
 OXFORD_SMALL_HAND_AREA = 1500.0  # px², Mittal et al. 2011: hands up to this area are not evaluated
 
@@ -50,17 +52,6 @@ COCO_REC_THRESHOLDS: tuple[float, ...] = tuple(
 """COCO's 101 recall thresholds 0:.01:1 in float64, built exactly as pycocotools' ``Params`` builds them: with
 torchmetrics' float32 default a recall landing exactly on a threshold (e.g. 7 of 100 or 20 hands found) is counted
 differently from pycocotools' ``COCOeval``."""
-
-
-def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of (N, 4) and (M, 4) xyxy boxes (continuous px, no +1) -> (N, M)."""
-    lt = np.maximum(a[:, None, :2], b[None, :, :2])
-    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
-    inter = np.clip(rb - lt, 0, None).prod(axis=2)
-    area_a = (a[:, 2:] - a[:, :2]).clip(0).prod(axis=1)
-    area_b = (b[:, 2:] - b[:, :2]).clip(0).prod(axis=1)
-    union = area_a[:, None] + area_b[None, :] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
 
 
 def voc_ap_all_point(recall: np.ndarray, precision: np.ndarray) -> float:

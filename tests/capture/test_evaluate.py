@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from handkit.capture.evaluate import box_iou, evaluate_backend, match_hands, normalised_prediction
+from handkit.boxes import box_iou
+from handkit.capture.evaluate import evaluate_backend, match_hands, normalised_prediction
 from handkit.capture.types import HandDetection
 from handkit.data.schema import column_array, read_dataset
 from handkit.metrics.record import read_metrics

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handkit.capture.tracking import TRACK_COUNTERS, HandTracker, box_iou
+from handkit.boxes import box_iou
+from handkit.capture.tracking import TRACK_COUNTERS, HandTracker
 from handkit.capture.types import HandDetection
 
 LEFT_BOX = (100.0, 100.0, 200.0, 200.0)
