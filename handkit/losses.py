@@ -1,7 +1,8 @@
 """Training losses, one function per loss of the papers, named after the paper's symbol.
 
 Sections: 3DHandPoseNet (paper A, SPEC §4) — L_FE, L_Ca, L_PR, L_len, L_dir, L_pose; detection
-(SPEC §2) — L_ce / L_co, L_size, L_off, L_hm, L_b and the detectors' total.
+(SPEC §2) — L_ce / L_co, L_size, L_off, L_hm, L_b and the detectors' total; gestures (SPEC §5) —
+the HandClasNet stream / fused cross-entropy.
 Every loss returns a scalar tensor averaged over the batch (B) unless stated otherwise.
 Optional ``joint_mask`` (B, 21) {0, 1} marks annotated joints; masked joints contribute zero.
 """
@@ -323,4 +324,23 @@ def detection_total_loss(
         )
         total = total + lam["lambda_body"] * terms["loss_body"] + lam["lambda_bio"] * terms["loss_bio"]
     terms["loss"] = total
+    return terms
+
+
+# --------------------------------------------------------------------------- gestures (SPEC §5)
+def gesture_classification_loss(outputs: dict, labels: torch.Tensor, joint: bool = False) -> dict[str, torch.Tensor]:
+    """HandClasNet loss: cross-entropy of each stream on the labels, ``L = Σ_s CE(z_s, y)``
+    (``loss_<stream>`` terms), or with ``joint`` the negative log-likelihood of the fused
+    probabilities, ``L = -log P(y | x)`` with ``P ∝ Π_s softmax(z_s)`` (``loss_fused``).
+
+    Paper B trains the two EfficientNets as separate classifiers and multiplies their
+    probabilities only at inference, which is the per-stream loss (the default); the joint loss
+    trains the streams through the fusion. outputs: :class:`handkit.models.handclasnet.HandClasNet`'s
+    dict; labels (B,) long class indices. Returns the terms and ``loss``, their sum.
+    """
+    if joint:
+        terms = {"loss_fused": F.nll_loss(outputs["log_prob"], labels)}
+    else:
+        terms = {f"loss_{s}": F.cross_entropy(z.float(), labels) for s, z in outputs["logits"].items()}
+    terms["loss"] = sum(terms.values())
     return terms
