@@ -1,8 +1,9 @@
 """A training run's network from its checkpoint: the run's saved ``config.yaml`` rebuilds it and
-the checkpoint's ``model.*`` weights fill it."""
+the checkpoint's ``model.*`` weights fill it (the one loader: handkit-export, the capture backends and the teleop pilots use it)."""
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 
 import hydra
@@ -11,6 +12,7 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from handkit.config import compose_config
+from handkit.models import create_model
 
 MODEL_PREFIX = "model."  # every handkit task keeps its network as ``self.model``
 
@@ -23,20 +25,45 @@ def run_config_of(ckpt_path: Path) -> Path:
     raise FileNotFoundError(f"{ckpt_path}: no config.yaml in any folder above the checkpoint")
 
 
-def model_from_checkpoint(ckpt_path: Path) -> nn.Module:
-    """The network of a training run: built from the run's ``config.yaml``, ``model.*`` weights loaded."""
-    ckpt_path = Path(ckpt_path)
-    if not ckpt_path.is_file():
-        raise FileNotFoundError(f"{ckpt_path}: checkpoint not found")
-    run_cfg = OmegaConf.load(run_config_of(ckpt_path))
-    model = hydra.utils.instantiate(run_cfg.model, _convert_="all")
-    state = torch.load(ckpt_path, map_location="cpu", weights_only=True).get("state_dict", {})
-    weights = {k[len(MODEL_PREFIX):]: v for k, v in state.items() if k.startswith(MODEL_PREFIX)}
+def load_run_network(ckpt_path: str | Path, what: str = "ckpt_path") -> tuple[nn.Module, dict]:
+    """The network of a handkit training checkpoint, in eval mode, and its run config (a plain dict).
+
+    The run's ``config.yaml`` (in a folder above the checkpoint) rebuilds the network; only its
+    ``model.*`` weights are loaded, strictly, with ``torch.load(weights_only=True)``: tensors and
+    plain containers only, so a crafted checkpoint cannot run code. ``what`` names the setting in
+    errors: FileNotFoundError (no file / no config), ValueError (not a readable torch file, or
+    objects other than tensors), KeyError (no ``model.*`` weights).
+    """
+    ckpt = Path(ckpt_path)
+    if not ckpt.is_file():
+        raise FileNotFoundError(f"{what}: {ckpt}: checkpoint not found")
+    try:
+        config = run_config_of(ckpt)
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"{what}: {e}") from e
+    run = OmegaConf.to_container(OmegaConf.load(config), resolve=True)
+    net = create_model(**{k: v for k, v in run["model"].items() if k != "_target_"})
+    try:
+        saved = torch.load(ckpt, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        raise ValueError(
+            f"{what}: {ckpt} holds objects other than tensors and plain containers; refusing to "
+            f"unpickle it (torch.load weights_only=True): {str(e).splitlines()[0]}"
+        ) from e
+    except (RuntimeError, EOFError, OSError) as e:
+        raise ValueError(f"{what}: {ckpt} is not a readable torch checkpoint ({e})") from e
+    state = saved.get("state_dict") if isinstance(saved, dict) else None
+    weights = {k[len(MODEL_PREFIX):]: v for k, v in (state or {}).items() if k.startswith(MODEL_PREFIX)}
     if not weights:
-        raise KeyError(f"{ckpt_path}: state_dict has no {MODEL_PREFIX!r} weights "
-                       "(not a handkit task checkpoint)")
-    model.load_state_dict(weights)
-    return model
+        raise KeyError(f"{what}: {ckpt} has no 'state_dict' with {MODEL_PREFIX!r}* weights (not a handkit "
+                       "task checkpoint)")
+    net.load_state_dict(weights)
+    return net.eval(), run
+
+
+def model_from_checkpoint(ckpt_path: Path) -> nn.Module:
+    """The network of a training run (:func:`load_run_network`)."""
+    return load_run_network(ckpt_path)[0]
 
 
 def model_from_config(overrides: list[str]) -> nn.Module:

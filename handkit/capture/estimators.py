@@ -11,16 +11,14 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import pickle
 from pathlib import Path
 
 import cv2
 import numpy as np
 import torch
-from omegaconf import OmegaConf
 from torch import nn
 
-from handkit.checkpoints import run_config_of
+from handkit.checkpoints import load_run_network
 from handkit.codecs.heatmap import from_heatmap_coords
 from handkit.data.transforms import crop_hand, letterbox_affine, mirror_crop, to_tensor_image, warp_boxes
 from handkit.hand.kinematics import forward_kinematics
@@ -41,39 +39,6 @@ def _autocast(precision: str):
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     return torch.autocast("cpu", dtype=torch.bfloat16) if precision == "bf16" else contextlib.nullcontext()
-
-
-def load_run_network(ckpt_path: str | Path, what: str) -> tuple[nn.Module, dict]:
-    """The network of a handkit training checkpoint and its run config (a plain dict).
-
-    The run's ``config.yaml`` (in a folder above the checkpoint) rebuilds the network; only its
-    ``model.*`` weights are loaded, strictly, with ``torch.load(weights_only=True)``: tensors and
-    plain containers only, so a crafted checkpoint cannot run code. ``what`` names the setting in errors.
-    """
-    ckpt = Path(ckpt_path)
-    if not ckpt.is_file():
-        raise FileNotFoundError(f"{what}: {ckpt} not found")
-    try:
-        config = run_config_of(ckpt)
-    except FileNotFoundError as e:
-        raise FileNotFoundError(f"{what}: {e}") from e
-    run = OmegaConf.to_container(OmegaConf.load(config), resolve=True)
-    net = create_model(**{k: v for k, v in run["model"].items() if k != "_target_"})
-    try:
-        saved = torch.load(ckpt, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as e:
-        raise ValueError(
-            f"{what}: {ckpt} holds objects other than tensors and plain containers; refusing to "
-            f"unpickle it (torch.load weights_only=True): {str(e).splitlines()[0]}"
-        ) from e
-    except (RuntimeError, EOFError, OSError) as e:
-        raise ValueError(f"{what}: {ckpt} is not a readable torch checkpoint ({e})") from e
-    state = saved.get("state_dict") if isinstance(saved, dict) else None
-    weights = {k.removeprefix("model."): v for k, v in (state or {}).items() if k.startswith("model.")}
-    if not weights:
-        raise ValueError(f"{what}: {ckpt} has no 'state_dict' with 'model.*' weights (not a handkit checkpoint)")
-    net.load_state_dict(weights)
-    return net.eval(), run
 
 
 # --------------------------------------------------------------------------- detector

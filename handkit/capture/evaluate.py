@@ -50,9 +50,9 @@ import numpy as np
 
 from handkit.alignment import normalize_root_relative
 from handkit.boxes import box_iou
+from handkit.capture.sources import read_rgb
 from handkit.capture.types import Frame, HandDetection
 from handkit.checks import check_number
-from handkit.data.datamodule import load_rgb
 from handkit.data.schema import column_array, read_dataset
 from handkit.metrics.pose2d import pose2d_metrics
 from handkit.skeleton import NUM_HAND_JOINTS, REFERENCE_BONES, ROOT_JOINTS, WRIST
@@ -178,7 +178,7 @@ def evaluate_backend(backend, root: str | Path, split: str, metric: Mapping[str,
     seconds = 0.0
     for n, r in enumerate(rows):
         sid = sample_ids[r]
-        frame = Frame(index=n, t=0.0, rgb=load_rgb(ds.resolve(image_paths[r])), name=str(image_paths[r]))
+        frame = Frame(index=n, t=0.0, rgb=read_rgb(ds.resolve(image_paths[r]), n), name=str(image_paths[r]))
         if hasattr(backend, "reset"):
             backend.reset()
         t0 = time.perf_counter()

@@ -12,10 +12,12 @@ import itertools
 import math
 import time
 from collections.abc import Iterable, Iterator, Mapping
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from handkit.capture.annotate import AnnotatedWriter, draw_frame
 from handkit.capture.backends import CaptureBackend, create_backend
@@ -158,10 +160,6 @@ def run_capture(pipeline: CapturePipeline, frames: Iterable[Frame], records_path
     the run fails or is interrupted (the error names the frame). Returns the summary
     (:meth:`CapturePipeline.summary`).
     """
-    from contextlib import ExitStack
-
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     meta = {"fps": pipeline.fps, "t0": pipeline.t0, "written_by": TOOL, "backend": pipeline.backend.name, **(header or {})}
     total = frame_count if frame_count is not None else (len(frames) if hasattr(frames, "__len__") else None)
     start = time.perf_counter()

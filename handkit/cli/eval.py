@@ -147,8 +147,8 @@ def backend_metric(cfg: DictConfig) -> dict[str, Any]:
     over it (:func:`protocol_settings`: a detection protocol is refused, changed keys are named)."""
     metric = OmegaConf.load(Path(CONF_DIR) / "task" / "pose3d.yaml").metric
     with open_dict(metric):
-        metric.root_joint = cfg.data.get("root_joint", "middle_mcp")
-        metric.scale_bone = cfg.data.get("scale_bone", "middle_mcp_pip")
+        metric.root_joint = cfg.data.root_joint
+        metric.scale_bone = cfg.data.scale_bone
     metric = OmegaConf.merge(metric, protocol_settings(cfg, "pose3d", metric))
     return OmegaConf.to_container(metric, resolve=True)
 

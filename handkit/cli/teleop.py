@@ -31,7 +31,7 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from handkit.capture.estimators import load_detector
+from handkit.capture.estimators import load_detector, load_estimator, untrained_estimator
 from handkit.capture.pipeline import open_capture_source, pipeline_from_settings
 from handkit.capture.records import HandRecord, read_records, records_from_dataset
 from handkit.config import CONF_DIR, register_resolvers
@@ -106,8 +106,8 @@ def pilot_stream(cfg: DictConfig, session: Session) -> tuple[Stream, dict[str, A
             raise ValueError(f"pilot=closed_loop renders the move paths only, not scenario={sc.name}")
         truth = move_pilot(sc.shape, reference, sc.duration_s, sc.radius_m, sc.period_s, p.gesture, fps)
         check_scoreable(len(truth), fps, float(cfg.benchmark.warmup_s), f"pilot={p.name}: scenario={sc.name}")
-        estimator = (closed_loop.load_estimator(p.ckpt_path, what="pilot.ckpt_path") if p.ckpt_path
-                     else closed_loop.untrained_estimator(cfg.seed))
+        estimator = (load_estimator(p.ckpt_path, what="pilot.ckpt_path") if p.ckpt_path
+                     else untrained_estimator(cfg.seed))
         detector = load_detector(p.detector) if p.detector else None
         seq = closed_loop.render_sequence(truth, p.gesture, p.image_size, cfg.seed)
         frames, errors = closed_loop.perceive_sequence(seq, estimator, p.gesture, p.depth_window, p.depth_gap_mm,

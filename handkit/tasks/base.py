@@ -3,6 +3,7 @@ training step over a dict of named loss terms, the val / test dispatch and the o
 
 from __future__ import annotations
 
+import abc
 from typing import Any
 
 import lightning as L
@@ -13,7 +14,7 @@ from handkit.checks import check_loss_weights
 from handkit.tasks.optim import adam_multistep, check_optimizer
 
 
-class HandTask(L.LightningModule):
+class HandTask(L.LightningModule, abc.ABC):
     """Base LightningModule of a handkit task (the ``task`` config group); subclasses take the same
     keyword arguments.
 
@@ -51,10 +52,10 @@ class HandTask(L.LightningModule):
     def forward(self, images: torch.Tensor) -> dict[str, Any]:
         return self.model(images)
 
+    @abc.abstractmethod
     def losses(self, batch: dict[str, Any]) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
         """The network outputs of ``batch`` and its loss terms: named unweighted terms plus
         ``loss``, the weighted total that is optimised."""
-        raise NotImplementedError
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         _, terms = self.losses(batch)
@@ -63,11 +64,13 @@ class HandTask(L.LightningModule):
         self.log("train/loss", terms["loss"], prog_bar=True, batch_size=n)
         return terms["loss"]
 
+    @abc.abstractmethod
     def evaluation_step(self, stage: str, batch: dict[str, Any]) -> None:
-        raise NotImplementedError
+        """Accumulate one batch of stage ``val`` / ``test``."""
 
+    @abc.abstractmethod
     def finish_evaluation(self, stage: str) -> None:
-        raise NotImplementedError
+        """Score the accumulated stage and log its metrics."""
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
         self.evaluation_step("val", batch)

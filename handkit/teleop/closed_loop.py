@@ -28,14 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from handkit.capture.estimators import (  # noqa: F401  (the pilot's estimators, re-exported for the CLI)
-    UNTRAINED_SIZES,
-    Detector,
-    PoseEstimator,
-    load_estimator,
-    reference_bone_mm,
-    untrained_estimator,
-)
+from handkit.capture.estimators import Detector, PoseEstimator
 from handkit.capture.records import HandRecord, record_from_kp3d
 from handkit.capture.wrist import back_project, depth_at, nearest_surface_mm
 from handkit.hand.gestures import GESTURES

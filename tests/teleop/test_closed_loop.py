@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from handkit.alignment import normalize_root_relative
+from handkit.capture.estimators import UNTRAINED_SIZES, load_estimator, reference_bone_mm, untrained_estimator
 from handkit.cli.teleop import teleop
 from handkit.codecs.heatmap import to_heatmap_coords
 from handkit.data.transforms import square_crop_affine, warp_points
@@ -41,7 +42,7 @@ def test_geometry_helpers_exact():
     K = CL.framing_intrinsics(np.array([[-100.0, 0.0, 500.0], [100.0, 50.0, 500.0]]), 64, margin_mm=50.0)
     uv = project(np.array([[-150.0, -50.0, 500.0], [150.0, 100.0, 500.0]]), K)  # the padded corners
     np.testing.assert_allclose(uv, [[-0.5, 15.5], [63.5, 47.5]])  # x fills the image edge to edge
-    assert CL.reference_bone_mm("middle_mcp_pip") > 20.0
+    assert reference_bone_mm("middle_mcp_pip") > 20.0
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +83,7 @@ class OracleNet(nn.Module):
 
 
 def test_perception_path_recovers_the_truth_with_an_oracle_network(sequence):
-    est = CL.untrained_estimator()
+    est = untrained_estimator()
     joints, wrist_hm = [], []
     for i, recs in enumerate(sequence.truth):
         for rec in recs:
@@ -110,7 +111,7 @@ def test_detector_boxes_replace_the_masks_and_unsided_or_spurious_hands_are_coun
     dropped (missed), one of a side absent from the frame is counted spurious."""
     from handkit.capture.estimators import Detector
 
-    reference, ref_errors = CL.perceive_sequence(sequence, CL.untrained_estimator(), gesture="5")
+    reference, ref_errors = CL.perceive_sequence(sequence, untrained_estimator(), gesture="5")
     calls = iter(range(len(sequence.rgb)))
 
     def run(_x, sides=(1, 0)):
@@ -120,7 +121,7 @@ def test_detector_boxes_replace_the_masks_and_unsided_or_spurious_hands_are_coun
 
     # the Detector maps its letterboxed boxes back to the image; identity letterbox: input = frame size
     detector = Detector(sequence.rgb.shape[1], 0.3, "oracle boxes", run)
-    stream, errors = CL.perceive_sequence(sequence, CL.untrained_estimator(), gesture="5", detector=detector)
+    stream, errors = CL.perceive_sequence(sequence, untrained_estimator(), gesture="5", detector=detector)
     assert errors == ref_errors and errors["hands_spurious"] == 0
     for got, want in zip(stream, reference):
         assert sorted(r.side for r in got) == sorted(r.side for r in want)
@@ -129,7 +130,7 @@ def test_detector_boxes_replace_the_masks_and_unsided_or_spurious_hands_are_coun
             np.testing.assert_allclose(r.kp3d, w.kp3d, atol=1e-6)
     calls = iter(range(len(sequence.rgb)))
     detector._run = lambda x: run(x, sides=(1, -1))  # the left hand has no side: dropped, so missed
-    stream, errors = CL.perceive_sequence(sequence, CL.untrained_estimator(), gesture="5", detector=detector)
+    stream, errors = CL.perceive_sequence(sequence, untrained_estimator(), gesture="5", detector=detector)
     assert not any(r.side == "left" for f in stream for r in f)
     assert errors["hands_missed"] == ref_errors["hands_missed"] + sum(r.side == "left" for f in reference for r in f)
 
@@ -186,14 +187,14 @@ def test_crafted_checkpoint_is_refused_and_runs_nothing(tmp_path):
     run_dir = tmp_path / "run"
     (run_dir / "checkpoints").mkdir(parents=True)
     data = {"input_size": 64, "heatmap_stride": 4, "crop_enlarge": 1.2, "scale_bone": "middle_mcp_pip"}
-    OmegaConf.save({"model": {"name": "pose3dnet", **CL.UNTRAINED_SIZES}, "data": data}, run_dir / "config.yaml")
+    OmegaConf.save({"model": {"name": "pose3dnet", **UNTRAINED_SIZES}, "data": data}, run_dir / "config.yaml")
     opened, shell = tmp_path / "opened", tmp_path / "shell"
     ckpt = run_dir / "checkpoints" / "evil.ckpt"
     torch.save({"state_dict": {"model.x": torch.zeros(1)},
                 "hyper_parameters": [CodeOnLoad((open, (str(opened), "w"))),
                                      CodeOnLoad((os.system, (f"touch {shell}",)))]}, ckpt)
     with pytest.raises(ValueError, match=r"evil\.ckpt holds objects other than tensors .*weights_only=True"):
-        CL.load_estimator(ckpt)
+        load_estimator(ckpt)
     assert not opened.exists() and not shell.exists()  # nothing ran
 
 
@@ -214,7 +215,7 @@ def test_a_real_lightning_checkpoint_loads_with_weights_only(tmp_path):
     ckpt = out / "checkpoints" / "last.ckpt"
     saved = torch.load(ckpt, map_location="cpu", weights_only=True)  # the whole Lightning file, hparams included
     assert saved["hyper_parameters"]["monitor"] == "val/auc_20_50" and saved["optimizer_states"]
-    est = CL.load_estimator(ckpt)
+    est = load_estimator(ckpt)
     assert est.trained and est.input_size == 32 and est.source == str(ckpt.resolve())
     for k, v in est.network.state_dict().items():
         torch.testing.assert_close(v, saved["state_dict"][f"model.{k}"])

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +26,7 @@ class HandkitNets:
     and channels_last: the torch networks' execution path (bf16 + channels_last is the fastest
     measured on a CPU with native bf16, ONNX Runtime for small networks: reports/capture_latency.md). bone_mm: the pilot's reference-bone length in mm (null: the hand model's).
 
-    The hands of a frame are cropped and posed as one batch. ``timings`` accumulates the seconds
-    spent per stage (``detect``, ``pose``).
+    The hands of a frame are cropped and posed as one batch.
     """
 
     def __init__(self, detector: str, pose: str, classifier: str | None = None, score_threshold: float = 0.3,
@@ -40,19 +38,14 @@ class HandkitNets:
         self.pose = load_estimator(pose, precision, channels_last=channels_last)
         self.max_hands = max_hands
         self.bone_mm = bone_mm
-        self.timings = {"detect": 0.0, "pose": 0.0}
         self.name = (f"handkit detector={Path(detector).name} pose={Path(pose).name} precision={precision}"
                      + (" channels_last" if channels_last else ""))
 
     def detect(self, frame: Frame) -> list[HandDetection]:
-        start = time.perf_counter()
         boxes, scores, sides = self.detector.detect(frame.rgb)
         order = np.argsort(-scores)[: self.max_hands]
         boxes, scores, sides = boxes[order], scores[order], [_SIDE_NAMES[int(s)] for s in sides[order]]
-        mid = time.perf_counter()
-        self.timings["detect"] += mid - start
         if not len(boxes):
             return []
         kp3d_rel, kp2d = self.pose.estimate(frame.rgb, boxes, sides, self.bone_mm)
-        self.timings["pose"] += time.perf_counter() - mid
         return [HandDetection(b, s, float(p), uv, rel) for b, s, p, uv, rel in zip(boxes, sides, scores, kp2d, kp3d_rel)]
