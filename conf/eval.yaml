@@ -14,6 +14,10 @@ defaults:
 ckpt_path: ???           # the checkpoint to evaluate (not with backend=...)
 split: test
 seed: 0
+inference:               # the network's execution path in the test loop (handkit.inference), recorded in metrics.json
+  precision: fp32        # fp32 (the scores as trained) | bf16 (weights cast once; fast where the CPU has
+                         # AMX / AVX512-BF16) | auto (bf16 there, else fp32); cost of bf16 on trained weights: reports/perf.md
+  channels_last: true    # NHWC weights and inputs (same numbers to rounding, faster convolutions)
 backend: null            # a capture backend (mediapipe | handkit) to score instead of a checkpoint; needs data=...
 backends:
   mediapipe:

@@ -15,6 +15,6 @@ handkit:              # the project's networks from training runs
                            # gesture + gesture_prob (a depth-stream model needs an RGB-D source)
   score_threshold: 0.3
   max_hands: 2
-  precision: fp32          # fp32 | bf16 (autocast; fast only on CPUs with native bf16)
-  channels_last: false     # NHWC weights and inputs (with bf16: the fastest torch path, reports/capture_latency.md)
+  precision: auto          # fp32 | bf16 (weights cast once) | auto: bf16 where the CPU has AMX / AVX512-BF16
+  channels_last: true      # NHWC weights and inputs (handkit.inference; speed and accuracy cost: reports/perf.md)
   bone_mm: null            # the pilot's reference-bone length, mm (null: the hand model's)

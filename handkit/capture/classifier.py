@@ -16,13 +16,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from handkit.capture.estimators import autocast_context, inference_memory_format
 from handkit.capture.gesture_crop import depth_input, enlarged_box, gesture_crop
 from handkit.capture.types import Frame
 from handkit.checkpoints import load_run_network
 from handkit.checks import check_number
 from handkit.data.transforms import to_tensor_image
 from handkit.hand.gestures import class_set
+from handkit.inference import InferencePath, inference_path
 from handkit.models.handclasnet import STREAM_CHANNELS, HandClasNet
 
 
@@ -51,8 +51,8 @@ class GestureClassifier:
     ``onnxruntime.InferenceSession`` of its export (inputs named by stream, output ``log_prob``).
     classes: labels in logit order; input_size: crop side S, px; margin_px: box growth per side,
     px; gate_mm: depth gate width, mm; streams: ``rgb`` and / or ``depth``; source: where it was
-    loaded from. precision / channels_last: the torch path (:data:`~handkit.capture.estimators.PRECISIONS`;
-    unused by ONNX Runtime).
+    loaded from. inference: the torch network's execution path (:mod:`handkit.inference`; unused by
+    ONNX Runtime).
     """
 
     network: nn.Module | Any
@@ -62,8 +62,7 @@ class GestureClassifier:
     gate_mm: float
     streams: tuple[str, ...]
     source: str
-    precision: str = "fp32"
-    channels_last: bool = False
+    inference: InferencePath = dataclasses.field(default_factory=InferencePath)
 
     def inputs(self, rgb: np.ndarray, depth: np.ndarray | None, boxes: np.ndarray) -> dict[str, np.ndarray]:
         """The network's inputs for the hands ``boxes`` (N, 4) xyxy px of one frame: ``rgb``
@@ -83,10 +82,9 @@ class GestureClassifier:
     def log_prob(self, inputs: dict[str, np.ndarray]) -> np.ndarray:
         """:meth:`inputs` -> (N, C) float32 fused log-probabilities, the N crops in one forward."""
         if isinstance(self.network, nn.Module):
-            fmt = torch.channels_last if self.channels_last else torch.contiguous_format
-            with torch.no_grad(), autocast_context(self.precision):
-                out = self.network({s: torch.from_numpy(x).contiguous(memory_format=fmt) for s, x in inputs.items()})
-            return out["log_prob"].float().numpy()
+            with torch.no_grad():
+                out = self.inference.run(self.network, {s: torch.from_numpy(x) for s, x in inputs.items()})
+            return out["log_prob"].numpy()
         return self.network.run(["log_prob"], inputs)[0]
 
     def classify(self, rgb: np.ndarray, depth: np.ndarray | None, boxes: np.ndarray) -> np.ndarray:
@@ -130,20 +128,20 @@ def _croppable(box: np.ndarray, margin_px: float, width: int, height: int) -> bo
 def load_classifier(path: str | Path, precision: str = "fp32", channels_last: bool = False,
                     what: str = "classifier") -> GestureClassifier:
     """A :class:`GestureClassifier` from a gesture training checkpoint (``.ckpt``: settings from the
-    run's ``config.yaml``, torch at ``precision``, NHWC with ``channels_last``) or its
+    run's ``config.yaml``, torch on the :func:`~handkit.inference.inference_path` of ``precision`` /
+    ``channels_last``) or its
     ``handkit-export`` graph (``.onnx``: settings from its metadata, ONNX Runtime; precision and
     channels_last do not apply). ``what`` names the setting in errors."""
     path = Path(path)
-    autocast_context(precision)  # checks the name now, not at the first frame
+    execution = inference_path(precision, channels_last, what)  # checks the names now, not at the first frame
     if path.suffix == ".onnx":
         return _load_onnx(path, what)
     net, run = load_run_network(path, what)
     if not isinstance(net, HandClasNet):
         raise TypeError(f"{what}: {path}: the run's model is {type(net).__name__}, not a HandClasNet gesture classifier")
     settings = classifier_settings(run.get("data") or {}, net.num_classes, f"{what}: {path} (run config.yaml)")
-    inference_memory_format(net, channels_last)
-    return GestureClassifier(net, input_size=int(net.input_size), streams=tuple(net.streams),
-                             source=str(path.resolve()), precision=precision, channels_last=channels_last, **settings)
+    return GestureClassifier(execution.prepare(net), input_size=int(net.input_size), streams=tuple(net.streams),
+                             source=str(path.resolve()), inference=execution, **settings)
 
 
 #: Metadata keys a classifier graph carries (:func:`handkit.export.export_classifier_onnx`).

@@ -14,7 +14,6 @@ pixels back. Units: image / crop px (pixel centres at integers), mm.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 from pathlib import Path
 
@@ -34,24 +33,13 @@ from handkit.data.transforms import (
     warp_rgbd,
 )
 from handkit.hand.kinematics import forward_kinematics
+from handkit.inference import InferencePath, inference_path
 from handkit.models import create_model
 from handkit.skeleton import REFERENCE_BONES, WRIST
 
-#: Execution paths of a torch network: fp32 eager, or bf16 autocast (fast only where the CPU has
-#: native bf16: :func:`handkit.config.cpu_has_native_bf16`). Either may run ``channels_last``
-#: (weights and inputs in NHWC: with bf16 on such a CPU the fastest torch path measured,
-#: reports/capture_latency.md).
-PRECISIONS = ("fp32", "bf16")
 #: Sizes of the untrained stand-in pose network (the CPU preset's 3DHandPoseNet).
 UNTRAINED_SIZES = {"cascade": True, "num_stacks": 2, "channels": 32, "hourglass_depth": 3, "input_size": 64,
                    "part_channels": 16, "fc_hidden": 128, "dropout": 0.1}
-
-
-def autocast_context(precision: str):
-    """The inference context of a precision name (:data:`PRECISIONS`); ValueError for another."""
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
-    return torch.autocast("cpu", dtype=torch.bfloat16) if precision == "bf16" else contextlib.nullcontext()
 
 
 # --------------------------------------------------------------------------- detector
@@ -104,17 +92,10 @@ class Detector:
         return warp_boxes(inverse, boxes[keep]), scores[keep], sides[keep]
 
 
-def inference_memory_format(net: nn.Module, channels_last: bool) -> torch.memory_format:
-    """Move ``net`` to channels_last (or contiguous) memory and return that format for its inputs."""
-    fmt = torch.channels_last if channels_last else torch.contiguous_format
-    net.to(memory_format=fmt)
-    return fmt
-
-
 def load_detector(path: str | Path, score_threshold: float = 0.3, top_k: int = 10,
                   precision: str = "fp32", channels_last: bool = False) -> Detector:
-    """A :class:`Detector` from a detection training checkpoint (``.ckpt``, torch at ``precision``,
-    NHWC with ``channels_last``; the RGB-D fusion of its run's ``data`` config) or an
+    """A :class:`Detector` from a detection training checkpoint (``.ckpt``, torch on the
+    :func:`~handkit.inference.inference_path` of ``precision`` / ``channels_last``; the RGB-D fusion of its run's ``data`` config) or an
     ``handkit-export`` ONNX file (``.onnx``, ONNX Runtime; its own top-k; the fusion of its
     ``fusion`` / ``d_min`` / ``d_max`` / ``invalid_depth`` metadata, rgb for a graph without them)."""
     path = Path(path)
@@ -141,18 +122,16 @@ def load_detector(path: str | Path, score_threshold: float = 0.3, top_k: int = 1
             return out["boxes"][0], out["scores"][0], sides[0]
 
         return Detector(size, score_threshold, str(path.resolve()), run_onnx, fusion)
+    execution = inference_path(precision, channels_last, "detector")  # checked before loading
     net, run = load_run_network(path, "detector")
     fusion = fusion_from_settings(run.get("data"), f"detector: {path} (run config.yaml)")
     from handkit.export import DetectorWithDecoding
 
-    wrapper = DetectorWithDecoding(net, top_k).eval()
-    fmt = inference_memory_format(net, channels_last)
-    autocast_context(precision)  # checks the name now, not at the first frame
+    wrapper = DetectorWithDecoding(execution.prepare(net), top_k).eval()  # decodes the maps in fp32
 
     @torch.no_grad()
     def run_torch(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        with autocast_context(precision):
-            out = dict(zip(wrapper.output_names, wrapper(torch.from_numpy(x).contiguous(memory_format=fmt))))
+        out = dict(zip(wrapper.output_names, wrapper(execution.inputs(torch.from_numpy(x)))))
         classes = out["classes"]
         sides = out.get("sides", classes if net.num_classes == 2 else torch.full_like(classes, -1))
         return out["boxes"][0].numpy(), out["scores"][0].numpy(), sides[0].numpy()
@@ -181,8 +160,8 @@ class PoseEstimator:
 
     ``network(images (B, 3, S, S)) -> {"heatmaps": [(B, 21, S/stride, S/stride), ...], "kp3d_norm": (B, 21, 3)}``
     with joints root-relative and divided by the ``scale_bone`` length. ``trained`` is False for the
-    randomly initialised stand-in. ``precision``: see :data:`PRECISIONS`; ``channels_last``: the
-    crops go in NHWC (the network must have been converted, :func:`load_estimator` does it).
+    randomly initialised stand-in. ``inference``: the execution path the network was
+    :meth:`~handkit.inference.InferencePath.prepare`-d for (:func:`load_estimator` does it).
     """
 
     network: nn.Module
@@ -193,8 +172,7 @@ class PoseEstimator:
     canonical_side: str | None
     trained: bool
     source: str
-    precision: str = "fp32"
-    channels_last: bool = False
+    inference: InferencePath = dataclasses.field(default_factory=InferencePath)
 
     def crops(self, rgb: np.ndarray, boxes: np.ndarray, sides: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The network's crops of the hands ``boxes`` (N, 4) image px of sides ``sides`` ->
@@ -220,11 +198,8 @@ class PoseEstimator:
         joints, uv = [np.zeros((0, 21, 3))], [np.zeros((0, 21, 2))]
         for k in range(0, len(crops), batch):
             x = torch.from_numpy(np.stack([to_tensor_image(c) for c in crops[k: k + batch]]))
-            if self.channels_last:
-                x = x.contiguous(memory_format=torch.channels_last)
-            with autocast_context(self.precision):
-                out = self.network(x)
-            heat = out["heatmaps"][-1].float()  # (B, 21, h, w)
+            out = self.inference.run(self.network, x)
+            heat = out["heatmaps"][-1]  # (B, 21, h, w) float32
             flat = heat.flatten(2).argmax(-1)
             xy = torch.stack([flat % heat.shape[-1], flat // heat.shape[-1]], -1).double().numpy()
             uv.append(from_heatmap_coords(xy, self.heatmap_stride))
@@ -264,11 +239,12 @@ def load_estimator(ckpt_path: str | Path, precision: str = "fp32", what: str = "
                    channels_last: bool = False) -> PoseEstimator:
     """The network of a :class:`~handkit.tasks.pose3d.Pose3DTask` checkpoint (:func:`load_run_network`;
     ``what`` names the setting in errors) with its run's crop settings (input size, crop
-    enlargement, canonical side, scale bone), run at ``precision`` / ``channels_last``."""
+    enlargement, canonical side, scale bone), run on the
+    :func:`~handkit.inference.inference_path` of ``precision`` / ``channels_last``."""
+    execution = inference_path(precision, channels_last, what)
     net, run = load_run_network(ckpt_path, what)
-    autocast_context(precision)
-    inference_memory_format(net, channels_last)
+    execution.prepare(net)
     data = run["data"]
     return PoseEstimator(net, int(data["input_size"]), int(net.heatmap_stride), float(data["crop_enlarge"]),
                          data["scale_bone"], data.get("canonical_side"), trained=True,
-                         source=str(Path(ckpt_path).resolve()), precision=precision, channels_last=channels_last)
+                         source=str(Path(ckpt_path).resolve()), inference=execution)

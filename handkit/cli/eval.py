@@ -38,6 +38,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from handkit.checkpoints import run_config_of
 from handkit.cli.common import build_trainer, run_record, setup_run
 from handkit.config import CONF_DIR, build, register_resolvers
+from handkit.inference import inference_path
 from handkit.metrics.record import split_stage_metrics, write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 from handkit.skeleton import NUM_HAND_JOINTS
@@ -108,6 +109,7 @@ def evaluate(cfg: DictConfig) -> dict:
     ckpt = Path(cfg.ckpt_path)
     if not ckpt.is_file():
         raise FileNotFoundError(f"{ckpt}: checkpoint not found")
+    execution = inference_path(cfg.inference.precision, cfg.inference.channels_last, "inference")
     claim_run_dir(cfg.paths.output_dir, "handkit-eval")
     run_cfg = OmegaConf.load(run_config_of(ckpt))
     module = str(run_cfg.task.get("_target_", "")).rpartition(".")[2]
@@ -123,13 +125,16 @@ def evaluate(cfg: DictConfig) -> dict:
         run_cfg.paths = cfg.paths
         run_cfg.logger = None
         run_cfg.callbacks = {}
+        run_cfg.trainer.precision = "32-true"  # the inference path below sets the network's dtype
     setup_run(run_cfg)
     datamodule, task = build(run_cfg)
+    task.inference = execution
     datamodule.prepare_data()
     _check_split(datamodule.root, dataset_split)
     trainer = build_trainer(run_cfg, enable_checkpointing=False)
     trainer.test(task, datamodule=datamodule, ckpt_path=str(ckpt))  # the test loop scores data.splits.test
     summary = {"ckpt_path": str(ckpt.resolve()), "split": split, "dataset_split": dataset_split,
+               "inference": execution.describe(),
                "model": OmegaConf.to_container(run_cfg.model, resolve=True),
                "data": OmegaConf.to_container(run_cfg.data, resolve=True),
                "codec": OmegaConf.to_container(run_cfg.task.codec, resolve=True),

@@ -34,6 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from handkit.capture.classifier import load_classifier
 from handkit.capture.estimators import load_detector, load_estimator, untrained_estimator
+from handkit.inference import inference_path
 from handkit.capture.pipeline import open_capture_source, pipeline_from_settings
 from handkit.capture.records import HandRecord, read_records, records_from_dataset
 from handkit.config import CONF_DIR, register_resolvers
@@ -129,14 +130,17 @@ def pilot_stream(cfg: DictConfig, session: Session) -> tuple[Stream, dict[str, A
             raise ValueError(f"pilot=closed_loop renders the move paths only, not scenario={sc.name}")
         truth = move_pilot(sc.shape, reference, sc.duration_s, sc.radius_m, sc.period_s, p.gesture, fps)
         check_scoreable(len(truth), fps, float(cfg.benchmark.warmup_s), f"pilot={p.name}: scenario={sc.name}")
-        estimator = (load_estimator(p.ckpt_path, what="pilot.ckpt_path") if p.ckpt_path
-                     else untrained_estimator(cfg.seed))
-        detector = load_detector(p.detector) if p.detector else None
+        execution = inference_path(p.precision, p.channels_last, "pilot")
+        estimator = (load_estimator(p.ckpt_path, execution.precision, "pilot.ckpt_path", execution.channels_last)
+                     if p.ckpt_path else untrained_estimator(cfg.seed))
+        detector = (load_detector(p.detector, precision=execution.precision, channels_last=execution.channels_last)
+                    if p.detector else None)
         seq = closed_loop.render_sequence(truth, p.gesture, p.image_size, cfg.seed)
         frames, errors = closed_loop.perceive_sequence(seq, estimator, p.gesture, p.depth_window, p.depth_gap_mm,
                                                        detector=detector, wrist_from=p.wrist_from)
         perception = {"perception": "trained" if estimator.trained else "untrained", "network": estimator.source,
-                      "boxes": detector.source if detector else "rendered masks", "errors": errors}
+                      "inference": str(estimator.inference), "boxes": detector.source if detector else "rendered masks",
+                      "errors": errors}
     if not frames:
         raise ValueError(f"pilot={p.name}: the stream holds no frame")
     check_scoreable(len(frames), fps, float(cfg.benchmark.warmup_s), f"pilot={p.name}: the stream")
@@ -150,17 +154,19 @@ def classified_gesture_stream(cfg: DictConfig, reference: MappingConfig) -> tupl
     if not p.get("classifier"):
         raise ValueError("scenario=gestures with pilot=closed_loop needs pilot.classifier=<a HandClasNet checkpoint "
                          "or ONNX file> (handkit-train experiment=cls_handclasnet trains one)")
-    classifier = load_classifier(p.classifier)
+    execution = inference_path(p.precision, p.channels_last, "pilot")
+    classifier = load_classifier(p.classifier, execution.precision, execution.channels_last, "pilot.classifier")
     missing = sorted(set(sc.gestures) - set(classifier.classes))
     if missing:
         raise ValueError(f"pilot.classifier={p.classifier}: its classes {list(classifier.classes)} lack the scenario's "
                          f"gestures {missing}; train it on a class set holding them (data.classes=table2 or synth_presets)")
     truth = gesture_pilot(list(sc.gestures), sc.segment_s, reference, fps)
     check_scoreable(len(truth), fps, float(cfg.benchmark.warmup_s), f"pilot={p.name}: scenario={sc.name}")
-    detector = load_detector(p.detector) if p.detector else None
+    detector = (load_detector(p.detector, precision=execution.precision, channels_last=execution.channels_last)
+                if p.detector else None)
     seq = closed_loop.render_sequence(truth, None, p.image_size, cfg.seed)
     frames, summary = closed_loop.classify_sequence(seq, classifier, detector)
-    return frames, {"perception": "gestures classified", "network": str(p.classifier),
+    return frames, {"perception": "gestures classified", "network": str(p.classifier), "inference": str(execution),
                     "boxes": detector.source if detector else "rendered masks", "errors": summary}
 
 
@@ -277,6 +283,8 @@ def teleop(cfg: DictConfig) -> dict[str, Any]:
     if perception:
         record["perception"] = perception["perception"]
         record["perception_network"] = perception["network"]
+        if "inference" in perception:
+            record["perception_inference"] = perception["inference"]
     write_metrics(out_dir, record)
     log.info("%s / %s / %s: track mean %.2f mm, latency %.0f ms%s", sc.name, p.name, robot.name,
              metrics["track_mean_mm"], metrics["latency_ms"],

@@ -8,6 +8,7 @@ Input: the backbone pyramid at strides 4, 8, 16, 32; output: one stride-4 map.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 
@@ -20,22 +21,39 @@ def conv_bn_relu(in_channels: int, out_channels: int) -> nn.Sequential:
     )
 
 
+class BilinearUpsample(nn.ConvTranspose2d):
+    """Depthwise ConvTranspose2d upsampling (B, c, h, w) -> (B, c, h*factor, w*factor), weights
+    initialised to the bilinear interpolation kernel (learnable).
+
+    On the CPU a bf16 / fp16 input is upsampled in fp32 and cast back: oneDNN has no low-precision
+    depthwise transposed convolution, and PyTorch's fallback takes ~9x the fp32 time (28.6 vs 3.2 ms
+    for 64 channels at 128² -> 256², fp32 included; reports/perf.md). The weight stays the module's.
+    """
+
+    def __init__(self, channels: int, factor: int):
+        if factor < 2 or factor % 2:
+            raise ValueError(f"upsampling factor must be even, got {factor}")
+        super().__init__(channels, channels, 2 * factor, stride=factor, padding=factor // 2, groups=channels,
+                         bias=False)
+        size = 2 * factor
+        center = (size - 1) / 2
+        taps = 1 - (torch.arange(size, dtype=torch.float32) - center).abs() / factor  # (size,)
+        with torch.no_grad():
+            self.weight.copy_((taps[:, None] * taps[None, :]).expand_as(self.weight))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        low_precision = x.dtype in (torch.bfloat16, torch.float16) or torch.is_autocast_enabled(x.device.type)
+        if x.device.type != "cpu" or not low_precision:
+            return super().forward(x)
+        with torch.autocast("cpu", enabled=False):
+            y = F.conv_transpose2d(x.float(), self.weight.float(), None, self.stride, self.padding,
+                                   groups=self.groups)
+        return y.to(x.dtype if x.dtype != torch.float32 else torch.get_autocast_dtype("cpu"))
+
+
 def bilinear_upsample(channels: int, factor: int) -> nn.Module:
-    """Depthwise ConvTranspose2d upsampling (B, c, h, w) -> (B, c, h*factor, w*factor), weights set
-    to the bilinear interpolation kernel (learnable); identity for factor 1."""
-    if factor == 1:
-        return nn.Identity()
-    if factor % 2:
-        raise ValueError(f"upsampling factor must be 1 or even, got {factor}")
-    up = nn.ConvTranspose2d(
-        channels, channels, 2 * factor, stride=factor, padding=factor // 2, groups=channels, bias=False
-    )
-    size = 2 * factor
-    center = (size - 1) / 2
-    taps = 1 - (torch.arange(size, dtype=torch.float32) - center).abs() / factor  # (size,)
-    with torch.no_grad():
-        up.weight.copy_((taps[:, None] * taps[None, :]).expand_as(up.weight))
-    return up
+    """:class:`BilinearUpsample` by ``factor``; identity for factor 1."""
+    return nn.Identity() if factor == 1 else BilinearUpsample(channels, factor)
 
 
 class IDAUp(nn.Module):

@@ -11,6 +11,7 @@ import torch
 from torch import nn
 
 from handkit.checks import check_loss_weights
+from handkit.inference import InferencePath
 from handkit.tasks.optim import adam_multistep, check_optimizer
 
 
@@ -26,8 +27,15 @@ class HandTask(L.LightningModule, abc.ABC):
 
     Subclasses implement :meth:`losses` (the loss terms of a batch) and the evaluation hooks
     :meth:`evaluation_step` (accumulate one batch of stage ``val`` / ``test``) and
-    :meth:`finish_evaluation` (score and log a stage).
+    :meth:`finish_evaluation` (score and log a stage), and call the network through
+    :meth:`run_model`.
+
+    ``inference``: an execution path (:class:`handkit.inference.InferencePath`) for the test
+    stage, set by ``handkit-eval``: the network is prepared for it (BN folded, cast once, memory
+    layout) when testing starts; None (training) runs it as built.
     """
+
+    inference: InferencePath | None = None
 
     def __init__(
         self,
@@ -50,7 +58,16 @@ class HandTask(L.LightningModule, abc.ABC):
         self.metric_args = dict(metric)
 
     def forward(self, images: torch.Tensor) -> dict[str, Any]:
-        return self.model(images)
+        return self.run_model(images)
+
+    def run_model(self, x: Any) -> Any:
+        """The network on ``x``: as built, or on :attr:`inference` (inputs cast in, bf16 outputs
+        back as float32)."""
+        return self.model(x) if self.inference is None else self.inference.run(self.model, x)
+
+    def on_test_start(self) -> None:
+        if self.inference is not None:  # after Lightning restored the checkpoint's weights
+            self.inference.prepare(self.model)
 
     @abc.abstractmethod
     def losses(self, batch: dict[str, Any]) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:

@@ -61,13 +61,13 @@ class GestureTask(HandTask):
         return len(batch["label"])
 
     def forward(self, inputs: dict[str, torch.Tensor]) -> dict[str, Any]:
-        return self.model(inputs)
+        return self.run_model(inputs)
 
     def losses(self, batch: dict[str, Any]) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
         if "depth" in self.model.streams and not bool(batch["has_depth"].all()):
             raise ValueError("the model has a depth stream but the batch holds samples without depth "
                              "(samples.depth_path is null); train an RGB-only model (experiment=cls_rgb)")
-        out = self.model({s: batch[s] for s in self.model.streams})
+        out = self.run_model({s: batch[s] for s in self.model.streams})
         return out, gesture_classification_loss(out, batch["label"], joint=bool(self.loss_args.get("joint", False)))
 
     def evaluation_step(self, stage: str, batch: dict[str, Any]) -> None:
@@ -108,18 +108,19 @@ class GestureTask(HandTask):
 
     @torch.no_grad()
     def measure_fps(self, repeats: int = 20) -> dict[str, float]:
-        """Eager batch-1 frames/s of the classifier (every stream and the fusion) on this process's
-        threads, median of ``repeats`` after a warm-up; the crop step is not included."""
+        """Batch-1 frames/s of the classifier (every stream and the fusion) on this process's
+        threads and the task's :attr:`inference` path (eager as built when None), median of
+        ``repeats`` after a warm-up; the crop step is not included."""
         was_training = self.model.training
         self.model.eval()
         size = self.model.input_size
         x = {"rgb": torch.zeros(1, 3, size, size, device=self.device),
              "depth": torch.zeros(1, 1, size, size, device=self.device)}
-        self.model(x)
+        self.run_model(x)
         times = []
         for _ in range(repeats):
             start = time.perf_counter()
-            self.model(x)
+            self.run_model(x)
             times.append(time.perf_counter() - start)
         self.model.train(was_training)
         median = float(np.median(times))

@@ -60,7 +60,7 @@ class Pose3DTask(HandTask):
         self._eval: dict[str, dict[str, list[np.ndarray]]] = {}
 
     def losses(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
-        out = self.model(batch["image"])
+        out = self.run_model(batch["image"])
         heatmaps = encode_heatmaps(batch["kp2d"], batch["kp2d_valid"], tuple(out["heatmaps"][0].shape[-2:]),
                                    self.model.heatmap_stride, self.codec_args["sigma"])
         terms = pose3d_total_loss(out, heatmaps, batch["kp3d_norm"], joint_mask=batch["kp3d_norm_valid"],

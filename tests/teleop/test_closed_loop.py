@@ -12,6 +12,7 @@ from torch import nn
 
 from handkit.alignment import normalize_root_relative
 from handkit.capture.estimators import UNTRAINED_SIZES, load_estimator, reference_bone_mm, untrained_estimator
+from handkit.checkpoints import load_run_network
 from handkit.cli.teleop import teleop
 from handkit.codecs.heatmap import to_heatmap_coords
 from handkit.data.transforms import square_crop_affine, warp_points
@@ -231,7 +232,11 @@ def test_a_real_lightning_checkpoint_loads_with_weights_only(tmp_path):
     ckpt = out / "checkpoints" / "last.ckpt"
     saved = torch.load(ckpt, map_location="cpu", weights_only=True)  # the whole Lightning file, hparams included
     assert saved["hyper_parameters"]["monitor"] == "val/auc_20_50" and saved["optimizer_states"]
-    est = load_estimator(ckpt)
-    assert est.trained and est.input_size == 32 and est.source == str(ckpt.resolve())
-    for k, v in est.network.state_dict().items():
+    net, _ = load_run_network(ckpt)
+    for k, v in net.state_dict().items():
         torch.testing.assert_close(v, saved["state_dict"][f"model.{k}"])
+    est = load_estimator(ckpt)  # fp32: the same network with its conv-BN pairs folded
+    assert est.trained and est.input_size == 32 and est.source == str(ckpt.resolve())
+    x = torch.randn(2, 3, 32, 32)
+    with torch.no_grad():
+        torch.testing.assert_close(est.network(x)["kp3d_norm"], net.eval()(x)["kp3d_norm"], rtol=1e-4, atol=1e-5)

@@ -8,6 +8,8 @@ ckpt_path: null
 detector: null         # a detection checkpoint / ONNX (sides from DuHandLocNet or a two-class head); null: the rendered mask boxes
 classifier: null       # scenario=gestures: a HandClasNet checkpoint / ONNX (its classes must name the scenario's gestures)
 gesture: "5"
+precision: auto        # the networks' execution path (handkit.inference): fp32 | bf16 (weights cast once) | auto
+channels_last: true    #   (auto: bf16 where the CPU has AMX / AVX512-BF16); speed and accuracy cost: reports/perf.md
 image_size: 128        # rendered frame side, px
 depth_window: 5        # median window around the predicted wrist, px
 depth_gap_mm: 100.0    # window pixels further than this behind the hand's nearest surface are background

@@ -11,6 +11,7 @@ from handkit.capture.backends._registry import register_backend
 from handkit.capture.classifier import load_classifier
 from handkit.capture.estimators import load_detector, load_estimator
 from handkit.capture.types import Frame, HandDetection
+from handkit.inference import inference_path
 from handkit.skeleton import NUM_HAND_JOINTS
 
 _SIDE_NAMES = {0: "left", 1: "right", -1: "unknown"}
@@ -29,9 +30,11 @@ class HandkitNets:
     classifier: a HandClasNet checkpoint (``.ckpt``) or its ``handkit-export`` ONNX file, or null;
     each hand then gets its most probable ``gesture`` and that ``gesture_prob``, from the frame's
     RGB and, when the source has it, depth (a depth-stream classifier needs it). score_threshold:
-    detections kept. max_hands: at most this many, best first. precision: ``fp32`` | ``bf16``
-    and channels_last: the torch networks' execution path (bf16 + channels_last is the fastest
-    measured on a CPU with native bf16, ONNX Runtime for small networks: reports/capture_latency.md). bone_mm: the pilot's reference-bone length in mm (null: the hand model's).
+    detections kept. max_hands: at most this many, best first. precision (``fp32`` | ``bf16`` |
+    ``auto``) and channels_last: the torch networks' execution path (:mod:`handkit.inference`; bf16
+    weights + channels_last is the fastest measured on a CPU with native bf16, ONNX Runtime for
+    small networks: reports/perf.md). bone_mm: the pilot's reference-bone length in mm (null: the
+    hand model's).
 
     The hands of a frame are cropped and posed (and classified) as one batch.
     """
@@ -39,6 +42,8 @@ class HandkitNets:
     def __init__(self, detector: str, pose: str | None = None, classifier: str | None = None, score_threshold: float = 0.3,
                  max_hands: int = 2, precision: str = "fp32", channels_last: bool = False,
                  bone_mm: float | None = None):
+        execution = inference_path(precision, channels_last, "backends.handkit")
+        precision, channels_last = execution.precision, execution.channels_last
         self.detector = load_detector(detector, score_threshold, max(10, max_hands), precision, channels_last)
         self.pose = None if pose is None else load_estimator(pose, precision, channels_last=channels_last)
         self.classifier = (None if classifier is None
@@ -46,9 +51,9 @@ class HandkitNets:
         self.max_hands = max_hands
         self.bone_mm = bone_mm
         self.name = (f"handkit detector={Path(detector).name}"
-                     + (f" pose={Path(pose).name}" if pose is not None else "") + f" precision={precision}"
+                     + (f" pose={Path(pose).name}" if pose is not None else "")
                      + (f" classifier={Path(classifier).name}" if classifier is not None else "")
-                     + (" channels_last" if channels_last else ""))
+                     + f" inference={execution}")
 
     def detect(self, frame: Frame) -> list[HandDetection]:
         if self.classifier is not None:
