@@ -257,6 +257,7 @@ def biological_constraint_loss(
     fk_ratio: float,
     window: int,
     body_beta: float,
+    body_stride: float | None = None,
 ) -> torch.Tensor:
     """L_b = 1/N Σ_k ||c_k − P_{s_k}|| / D (SPEC §2), differentiable through both heatmaps.
 
@@ -265,14 +266,15 @@ def biological_constraint_loss(
     not counted); mask (B, M) bool. c_k: soft-argmax of the center logits over the (2·window+1)²
     cells around hand k's GT cell (softmax of the logits), at the cell middle ``(x + 0.5) S`` px.
     P_s: :func:`fk_hand_points` of the body keypoints soft-argmaxed with ``body_beta``. D: the input
-    image diagonal ``S sqrt(h² + w²)``. N: the counted hands (0 -> loss 0).
+    image diagonal ``S sqrt(h² + w²)``. N: the counted hands (0 -> loss 0). ``body_stride``: input
+    px per body heatmap px (default ``stride``; larger when the body net sees a downscaled image).
     """
     h, w = center_logits.shape[-2:]
     cells = torch.stack([index % w, torch.div(index, w, rounding_mode="floor")], dim=-1)
     keep = mask & (sides >= 0)
     channels = torch.where(keep, labels, 0).long()
     centers = (windowed_soft_argmax(center_logits, cells, channels, window) + 0.5) * stride  # (B, M, 2) px
-    body_px = decode_heatmaps(body_heatmaps, stride, body_beta)
+    body_px = decode_heatmaps(body_heatmaps, stride if body_stride is None else body_stride, body_beta)
     hand_px = fk_hand_points(body_px, fk_ratio)  # (B, 2, 2)
     target = hand_px.gather(1, sides.clamp(min=0).long()[..., None].expand(*sides.shape, 2))  # (B, M, 2)
     dist = torch.linalg.vector_norm(centers - target, dim=-1)
@@ -295,8 +297,8 @@ def detection_total_loss(
     dict plus, for ``body``, ``body_heatmaps`` (B, 10, h, w), ``body_visible`` (B, 10),
     ``labels`` (B, M) and ``sides`` (B, M). weights: keys of DETECTION_LOSS_WEIGHTS (defaults
     for missing ones). stride: the model's output stride. body: the keyword arguments
-    ``fk_ratio``, ``window``, ``body_beta`` of :func:`biological_constraint_loss` (the model's
-    ``fk_ratio`` / ``body_beta``), required when ``outputs`` has ``body``.
+    ``fk_ratio``, ``window``, ``body_beta`` [, ``body_stride``] of :func:`biological_constraint_loss`
+    (the model's ``fk_ratio`` / ``body_beta`` / ``body_stride``), required when ``outputs`` has ``body``.
     Returns the unweighted terms ``loss_center``, ``loss_size``, ``loss_offset`` [, ``loss_corner``]
     [, ``loss_body``, ``loss_bio``] and ``loss``, the weighted total.
     """

@@ -49,8 +49,10 @@ class DetectionTask(HandTask):
         self._input_shape: tuple[int, ...] = (1, 3, 512, 512)
 
     # ----------------------------------------------------------------- training
-    def targets(self, batch: dict[str, torch.Tensor], out_hw: tuple[int, int]) -> dict[str, torch.Tensor]:
-        """Training targets of a batch at the model's output resolution (:mod:`handkit.codecs`)."""
+    def targets(self, batch: dict[str, torch.Tensor], out_hw: tuple[int, int],
+                body_hw: tuple[int, int] | None = None) -> dict[str, torch.Tensor]:
+        """Training targets of a batch at the model's output resolution ``out_hw`` (body heatmaps at
+        ``body_hw``, default ``out_hw``; :mod:`handkit.codecs`)."""
         labels = batch["labels"]
         # two-class setup: hands of unknown side have label -1 and no class target
         targets = encode_centernet_targets(
@@ -59,18 +61,20 @@ class DetectionTask(HandTask):
         )
         targets.update(labels=labels.clamp(min=0), sides=batch["sides"])
         targets["body_heatmaps"] = encode_heatmaps(
-            batch["body_kp"], batch["body_vis"], out_hw, self.model.stride, self.codec_args["body_sigma"]
+            batch["body_kp"], batch["body_vis"], body_hw or out_hw, getattr(self.model, "body_stride", self.model.stride),
+            self.codec_args["body_sigma"],
         )
         targets["body_visible"] = batch["body_vis"]
         return targets
 
     def losses(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        out = self.model(batch["image"])
-        targets = self.targets(batch, tuple(out["center"].shape[-2:]))
+        out = self.run_model(batch["image"])
+        targets = self.targets(batch, tuple(out["center"].shape[-2:]),
+                               tuple(out["body"].shape[-2:]) if "body" in out else None)
         body = None
-        if "body" in out:  # DuHandLocNet: L_b uses the model's FK ratio and body soft-argmax
+        if "body" in out:  # DuHandLocNet: L_b uses the model's FK ratio, body soft-argmax and body stride
             body = {"fk_ratio": self.model.fk_ratio, "window": self.loss_args["bio_window"],
-                    "body_beta": self.model.body_beta}
+                    "body_beta": self.model.body_beta, "body_stride": self.model.body_stride}
         terms = detection_total_loss(
             {k: v.float() for k, v in out.items()}, targets, self.loss_args["weights"], self.model.stride, body
         )
@@ -80,7 +84,7 @@ class DetectionTask(HandTask):
     @torch.no_grad()
     def detect(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
         """Decoded top-k detections of ``images`` in input px (see :meth:`decode`)."""
-        return self.decode(self.model(images))
+        return self.decode(self.run_model(images))
 
     @torch.no_grad()
     def decode(self, out: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -243,3 +243,24 @@ def test_paper_preset_forward_512():
     with torch.no_grad():
         out = model(torch.randn(1, 3, 512, 512))
     assert out["center"].shape == (1, 2, 128, 128) and "corners" not in out
+
+
+def test_body_net_on_a_downscaled_image():
+    model = tiny("duhandlocnet", num_classes=2, body_input_size=32).eval()
+    assert model.body_stride == 8
+    with torch.no_grad():
+        out = model(torch.randn(2, 3, 64, 64))
+    assert out["center"].shape == (2, 2, 16, 16) and out["body"].shape == (2, 10, 8, 8)
+    # a body peak at body-heatmap cell (x, y) is input px (x + 0.5) * 8 - 0.5: the pooled image's
+    # pixel centres composed with the body net's stride 4
+    heat = torch.zeros(1, 10, 8, 8)
+    heat[0, :, 5, 3] = 1.0
+    dets = model.decode({k: v[:1] for k, v in out.items()} | {"body": heat}, k=3)
+    torch.testing.assert_close(dets["body_points"][0], torch.tensor([[27.5, 43.5]]).expand(10, 2), atol=1e-2, rtol=0)
+    # the losses take the body targets at the body resolution and stride
+    images, targets = synthetic_batch(2)
+    targets["body_heatmaps"] = torch.nn.functional.avg_pool2d(targets["body_heatmaps"], 2)  # (4, 10, 8, 8)
+    terms = detection_total_loss(model.train()(images), targets, body={**body_settings(model), "body_stride": 8})
+    assert torch.isfinite(terms["loss"]) and terms["loss_body"] > 0
+    with pytest.raises(ValueError, match="body_input_size must be a multiple of 32 dividing input_size=64"):
+        tiny("duhandlocnet", body_input_size=48)
