@@ -128,19 +128,34 @@ class PoseOutputs(nn.Module):
         return out["kp3d_norm"].float(), out["heatmaps"][-1].float()
 
 
+#: The crop settings a pose graph's metadata carries (the run's ``data.*``), read back by
+#: :func:`handkit.capture.estimators.load_estimator`.
+POSE_CROP_SETTINGS = ("crop_enlarge", "scale_bone", "canonical_side")
+
+
 def export_pose_onnx(model: nn.Module, path: str | Path, input_size: int, opset: int = 17,
-                     inputs: Iterable[str | Path] = (), force: bool = False) -> Path:
+                     inputs: Iterable[str | Path] = (), force: bool = False,
+                     crop: dict | None = None) -> Path:
     """Write a 3DHandPoseNet as an ONNX graph at ``path``: input ``images`` (B, 3, S, S)
     ImageNet-normalised crops (S = ``input_size``, a multiple of 8 x the model's ``fc_grid``: the
     regressors' maps are S / 8 wide, so the FC pooling is a plain average pool), outputs
-    :class:`PoseOutputs`'. Written, checked and guarded as :func:`export_onnx`. Returns ``path``."""
+    :class:`PoseOutputs`'. ``crop``: the run's :data:`POSE_CROP_SETTINGS` (``data.*``), written as
+    metadata beside ``input_size``, ``heatmap_stride`` and ``normalisation`` so that the capture
+    chain crops as training did (``canonical_side`` "none" for null). Written, checked and guarded
+    as :func:`export_onnx`. Returns ``path``."""
     quantum = 8 * int(getattr(model, "fc_grid", 1))
     if input_size % quantum:
         raise ValueError(f"export_pose_onnx: input_size must be a multiple of {quantum} (8 x fc_grid), got {input_size}")
     wrapper = PoseOutputs(model)
     dummy = (torch.zeros(1, 3, input_size, input_size, device=next(model.parameters()).device),)
     meta = {"input_size": f"{input_size}x{input_size}", "outputs": ",".join(wrapper.output_names),
-            "model": type(model).__name__, "normalisation": "ImageNet mean/std on RGB in [0, 1]"}
+            "model": type(model).__name__, "normalisation": "ImageNet mean/std on RGB in [0, 1]",
+            "heatmap_stride": str(int(getattr(model, "heatmap_stride", 4)))}
+    if crop is not None:
+        missing = [k for k in POSE_CROP_SETTINGS if k not in crop]
+        if missing:
+            raise ValueError(f"export_pose_onnx: crop settings lack {missing} (the run's data.* keys)")
+        meta |= {k: "none" if crop[k] is None else str(crop[k]) for k in POSE_CROP_SETTINGS}
     return _write_graph(model, wrapper, dummy, Path(path), [INPUT_NAME], wrapper.output_names, meta, opset,
                         inputs, force)
 

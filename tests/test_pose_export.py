@@ -3,6 +3,7 @@ ONNX Runtime matches PyTorch, at any batch size."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import onnx
 import pytest
@@ -47,3 +48,33 @@ def test_onnx_runtime_matches_pytorch(experiment, tmp_path):
     np.testing.assert_allclose(heat, out["heatmaps"][-1].numpy(), atol=1e-4)
     with pytest.raises(ValueError, match="multiple of"):
         export_pose_onnx(net, tmp_path / "bad.onnx", size + 4)
+
+
+def test_exported_pose_graph_drives_the_capture_estimator(tmp_path):
+    """handkit-export of a pose run -> load_estimator(.onnx) crops and scores as the checkpoint does."""
+    from handkit.capture.estimators import load_estimator
+    from handkit.cli.export import main as export_main
+    from handkit.data.synth import generate_dataset
+    from tests.conftest import compose_config as run_config
+
+    cfg = run_config("train", ["experiment=pose3d_full", "preset=cpu", "data.input_size=64",
+                               f"data.root={tmp_path / 'none'}"], tmp_path / "run")
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    torch.manual_seed(0)
+    net = create_model(**{k: v for k, v in OmegaConf.to_container(cfg.model, resolve=True).items() if k != "_target_"})
+    torch.save({"state_dict": {f"model.{k}": v for k, v in net.state_dict().items()}}, run / "checkpoints" / "last.ckpt")
+    ckpt = run / "checkpoints" / "last.ckpt"
+    assert export_main([f"ckpt_path={ckpt}"]) == 0
+    torch_est, onnx_est = load_estimator(ckpt), load_estimator(ckpt.with_suffix(".onnx"))
+    for key in ("input_size", "heatmap_stride", "crop_enlarge", "scale_bone", "canonical_side"):
+        assert getattr(onnx_est, key) == getattr(torch_est, key), key
+    data = generate_dataset(tmp_path / "crops", n=4, seed=1, kind="crops", image_size=64, progress=False)
+    rgb = np.ascontiguousarray(cv2.imread(str(next((data / "images").rglob("*.png"))))[..., ::-1])  # a hand crop, RGB
+    boxes, sides = np.array([[8.0, 8.0, 56.0, 56.0], [4.0, 10.0, 40.0, 50.0]]), ["right", "left"]
+    a, b = torch_est.estimate(rgb, boxes, sides), onnx_est.estimate(rgb, boxes, sides)
+    np.testing.assert_allclose(b[0], a[0], atol=1e-3)  # mm
+    np.testing.assert_allclose(b[1], a[1], atol=1e-6)  # heatmap-argmax px
+    with pytest.raises(SystemExit):  # a pose net exports at its own crop size only
+        export_main([f"ckpt_path={ckpt}", "--input-size", "128", "--out", str(tmp_path / "x.onnx")])

@@ -10,7 +10,7 @@ mediapipe:            # pretrained MediaPipe Hands (optional extra: make install
   classifier: null         # HandClasNet gesture checkpoint (.ckpt) or .onnx, as backends.handkit.classifier
 handkit:              # the project's networks from training runs
   detector: ???            # detection checkpoint (.ckpt) or its handkit-export .onnx
-  pose: ???                # 3DHandPoseNet checkpoint (.ckpt)
+  pose: ???                # 3DHandPoseNet checkpoint (.ckpt) or its handkit-export .onnx
   classifier: null         # HandClasNet gesture checkpoint (.ckpt) or its handkit-export .onnx: each hand gets
                            # gesture + gesture_prob (a depth-stream model needs an RGB-D source)
   score_threshold: 0.3

@@ -235,12 +235,54 @@ def untrained_estimator(seed: int = 0, crop_enlarge: float = 1.2) -> PoseEstimat
                          "middle_mcp_pip", "right", trained=False, source="untrained")
 
 
+class OnnxPoseNetwork:
+    """An ONNX Runtime session of a ``handkit-export`` 3DHandPoseNet graph, called like the torch
+    network: ``(images (B, 3, S, S) float32 tensor)`` -> ``{"heatmaps": [(B, 21, S/4, S/4)],
+    "kp3d_norm": (B, 21, 3)}``."""
+
+    def __init__(self, path: Path):
+        import onnxruntime as ort
+
+        self.session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        self.input = self.session.get_inputs()[0].name
+
+    def __call__(self, images: torch.Tensor) -> dict:
+        kp3d, heat = self.session.run(["kp3d_norm", "heatmaps"], {self.input: images.contiguous().numpy()})
+        return {"heatmaps": [torch.from_numpy(heat)], "kp3d_norm": torch.from_numpy(kp3d)}
+
+
+#: Metadata a pose graph must carry to be cropped for (:func:`handkit.export.export_pose_onnx` with ``crop``).
+POSE_ONNX_METADATA = ("input_size", "heatmap_stride", "crop_enlarge", "scale_bone", "canonical_side")
+
+
+def _load_pose_onnx(path: Path, what: str) -> PoseEstimator:
+    if not path.is_file():
+        raise FileNotFoundError(f"{what}: {path} not found")
+    net = OnnxPoseNetwork(path)
+    meta = net.session.get_modelmeta().custom_metadata_map
+    missing = [k for k in POSE_ONNX_METADATA if k not in meta]
+    if missing:
+        raise ValueError(f"{what}: {path} has no {missing} metadata: not a handkit-export 3DHandPoseNet graph "
+                         f"(re-export it with handkit-export ckpt_path=<the run's checkpoint>)")
+    if meta["scale_bone"] not in REFERENCE_BONES:
+        raise ValueError(f"{what}: {path}: metadata scale_bone {meta['scale_bone']!r} is not one of "
+                         f"{sorted(REFERENCE_BONES)}")
+    side = None if meta["canonical_side"] == "none" else meta["canonical_side"]
+    return PoseEstimator(net, int(meta["input_size"].split("x")[0]), int(meta["heatmap_stride"]),
+                         float(meta["crop_enlarge"]), meta["scale_bone"], side, trained=True,
+                         source=str(path.resolve()))
+
+
 def load_estimator(ckpt_path: str | Path, precision: str = "fp32", what: str = "pose checkpoint",
                    channels_last: bool = False) -> PoseEstimator:
     """The network of a :class:`~handkit.tasks.pose3d.Pose3DTask` checkpoint (:func:`load_run_network`;
     ``what`` names the setting in errors) with its run's crop settings (input size, crop
     enlargement, canonical side, scale bone), run on the
-    :func:`~handkit.inference.inference_path` of ``precision`` / ``channels_last``."""
+    :func:`~handkit.inference.inference_path` of ``precision`` / ``channels_last``; or its
+    ``handkit-export`` graph (``.onnx``: the settings from its metadata, ONNX Runtime; precision
+    and channels_last do not apply)."""
+    if Path(ckpt_path).suffix == ".onnx":
+        return _load_pose_onnx(Path(ckpt_path), what)
     execution = inference_path(precision, channels_last, what)
     net, run = load_run_network(ckpt_path, what)
     execution.prepare(net)

@@ -1,4 +1,4 @@
-"""``handkit-export``: write a detector (with its peak decoding) or a gesture classifier as ONNX.
+"""``handkit-export``: write a detector (with its peak decoding), a 3DHandPoseNet or a gesture classifier as ONNX.
 
     handkit-export ckpt_path=runs/train/<run>/checkpoints/last.ckpt            # -> last.onnx beside it
     handkit-export experiment=det_handdetnet preset=cpu --out handdetnet.onnx   # random weights
@@ -7,9 +7,11 @@ The positional arguments are Hydra overrides of ``conf/train.yaml`` (composed wi
 API; the export options are flags). With ``ckpt_path=...`` the network is rebuilt from the run's
 saved ``config.yaml`` (in a folder above the checkpoint) and loaded with the checkpoint's
 ``model.*`` weights. The model type picks the graph: a detector's has its max-pool peak decoding;
-a HandClasNet classifier's has its product fusion, and its inputs are its streams
-(``rgb``, ``depth``) at the model's input size, its metadata the run's ``data.classes``,
-``data.margin_px`` and ``data.gate_mm``.
+a 3DHandPoseNet's outputs its normalised joints and last heatmaps, its metadata the run's
+``data.crop_enlarge``, ``data.scale_bone`` and ``data.canonical_side``; a HandClasNet
+classifier's has its product fusion, and its inputs are its streams (``rgb``, ``depth``) at the
+model's input size, its metadata the run's ``data.classes``, ``data.margin_px`` and
+``data.gate_mm``. The capture chain (``backends.handkit.*``) loads each of them.
 """
 
 from __future__ import annotations
@@ -24,8 +26,9 @@ from handkit.capture.classifier import classifier_settings
 from handkit.checkpoints import load_run_network
 from handkit.config import compose_config, register_resolvers
 from handkit.data.fusion import fusion_from_settings
-from handkit.export import export_classifier_onnx, export_onnx
+from handkit.export import POSE_CROP_SETTINGS, export_classifier_onnx, export_onnx, export_pose_onnx
 from handkit.models.handclasnet import HandClasNet
+from handkit.models.pose3dnet import Pose3DNet
 from handkit.outputs import OutputError, exit_cleanly_on_sigterm
 
 register_resolvers()
@@ -72,6 +75,17 @@ def main(argv: list[str] | None = None) -> int:
                                               force=args.force, **settings)
             except ValueError as e:
                 parser.error(str(e))
+        elif isinstance(model, Pose3DNet):
+            if args.k is not None:
+                parser.error("--k applies to detectors only; this model is a 3DHandPoseNet")
+            if args.input_size not in (None, model.input_size):
+                parser.error(f"--input-size {args.input_size}: a 3DHandPoseNet exports at its own input_size "
+                             f"({model.input_size}, the crop side it was trained on); omit --input-size")
+            missing = [k for k in POSE_CROP_SETTINGS if k not in data]
+            if missing:
+                parser.error(f"{where}: data has no {missing}: not a pose3d run's data config")
+            path = export_pose_onnx(model, out, model.input_size, args.opset, inputs=ckpt, force=args.force,
+                                    crop={k: data[k] for k in POSE_CROP_SETTINGS})
         else:
             try:
                 fusion = fusion_from_settings(data, where)
