@@ -99,8 +99,28 @@ test: install
 test-slow: install
 	$(BIN)/python -m pytest -q -m slow $(PYTEST_ARGS)
 
-bench: install
-	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done
+# Every benchmark, then reports/perf.md from their results (benchmarks/results/*.json). The accuracy
+# cost of each inference path needs trained weights: CPU-preset runs, trained here when missing
+# (about 30 minutes on 2 cores the first time).
+BENCH_RUNS ?= runs/bench
+BENCH_POSE := $(BENCH_RUNS)/pose3d_full/checkpoints/last.ckpt
+BENCH_DET := $(BENCH_RUNS)/det_duhandlocnet_sides/checkpoints/last.ckpt
+BENCH_DET_HALF_BODY := $(BENCH_RUNS)/det_duhandlocnet_sides_body64/checkpoints/last.ckpt
+
+$(BENCH_POSE): | install
+	$(BIN)/handkit-train experiment=pose3d_full preset=cpu hydra.run.dir=$(BENCH_RUNS)/pose3d_full
+$(BENCH_DET): | install
+	$(BIN)/handkit-train experiment=det_duhandlocnet_sides preset=cpu hydra.run.dir=$(BENCH_RUNS)/det_duhandlocnet_sides
+$(BENCH_DET_HALF_BODY): | install
+	$(BIN)/handkit-train experiment=det_duhandlocnet_sides preset=cpu model.body_input_size=64 \
+		hydra.run.dir=$(BENCH_RUNS)/det_duhandlocnet_sides_body64
+
+bench: install $(BENCH_POSE) $(BENCH_DET) $(BENCH_DET_HALF_BODY)
+	for b in benchmarks/bench_*.py; do \
+		case $$b in */bench_models.py) $(BIN)/python $$b --pose-ckpt $(BENCH_POSE) --det-ckpt $(BENCH_DET) \
+			--det-half-body-ckpt $(BENCH_DET_HALF_BODY) || exit 1;; \
+		*) $(BIN)/python $$b || exit 1;; esac; done
+	$(BIN)/python benchmarks/perf_report.py
 
 clean-runs:
 	rm -rf runs/

@@ -60,8 +60,8 @@ import os
 WAIT_POLICY = os.environ.get("OMP_WAIT_POLICY")
 
 import argparse
-import contextlib
 import dataclasses
+import json
 import shlex
 import sys
 import tempfile
@@ -86,29 +86,37 @@ from handkit.capture.tracking import HandTracker
 from handkit.capture.types import Frame, HandDetection
 from handkit.checkpoints import model_from_config
 from handkit.config import CONF_DIR, compose_config, cpu_has_native_bf16
-from handkit.export import export_onnx
+from handkit.export import PoseOutputs, export_onnx, export_pose_onnx
 from handkit.outputs import atomic_output_file
 from handkit.skeleton import WRIST
 from handkit.teleop.closed_loop import RenderedSequence, render_sequence
 from handkit.teleop.mapping import MappingConfig
 from handkit.teleop.pilots import move_pilot
+from handkit.teleop.session import build_session
 
 ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"  # machine-readable results, read by benchmarks/perf_report.py
 TOOL = "bench_capture"
 #: size label -> extra Hydra overrides
 SIZES = {"paper": [], "cpu preset": ["preset=cpu"]}
-#: detector name -> experiment
-DETECTORS = {"duhandlocnet": "det_duhandlocnet", "centernet": "det_centernet"}
+#: detector name -> (experiment, size label -> extra overrides)
+DETECTORS = {
+    "duhandlocnet": ("det_duhandlocnet", {}),
+    "duhandlocnet body ½": ("det_duhandlocnet", {"paper": ["model.body_input_size=256"],
+                                                 "cpu preset": ["model.body_input_size=64"]}),
+    "centernet": ("det_centernet", {}),
+}
 POSE_EXPERIMENT = "pose3d_full"
 HANDS = 2
 FRAME_SIZE = 512  # the rendered camera frame of the handkit chain (the detector letterboxes it)
 MP_SIZES = (256, 512)
 FPS = 30.0
-GOAL_S = 0.34  # the issue's goal per frame, paper-size handkit chain on 2 cores
+GOAL_S = 0.25  # the goal per frame, paper-size capture -> command on 2 cores (issue 15)
 PAPER_DELAY_S = 0.68  # paper A/B capture-to-robot delay (SPEC §6, table B-VIII)
-STAGES = ("detect", "crop", "pose", "post", "whole")
+STAGES = ("detect", "crop", "pose", "post", "command", "whole")
 STAGE_NAMES = {"detect": "detect", "crop": "crop", "pose": f"pose ({HANDS} crops)",
-               "post": "wrist + track + filter", "whole": "whole chain"}
+               "post": "wrist + track + filter", "command": "mapping + IK", "whole": "capture -> command"}
+ROBOT = "baxter_inspire"  # the two-arm robot the records are mapped onto
 
 
 @dataclasses.dataclass(frozen=True)
@@ -122,8 +130,7 @@ class PathSpec:
 PATHS = (
     PathSpec("eager fp32", "fp32", False, False),
     PathSpec("fp32, channels_last", "fp32", True, False),
-    PathSpec("bf16 autocast", "bf16", False, False),
-    PathSpec("bf16 autocast, channels_last", "bf16", True, False),
+    PathSpec("bf16, channels_last", "bf16", True, False),
     PathSpec("ONNX Runtime", "fp32", False, True),
 )
 
@@ -185,18 +192,6 @@ def n_params(model: nn.Module, skip: str = "corner_head") -> int:
     return sum(p.numel() for name, p in model.named_parameters() if not name.startswith(skip))
 
 
-class _PoseHeads(nn.Module):
-    """3DHandPoseNet's two outputs the capture chain reads, as a tuple (exportable)."""
-
-    def __init__(self, net: nn.Module):
-        super().__init__()
-        self.net = net
-
-    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        out = self.net(images)
-        return out["heatmaps"][-1], out["kp3d_norm"]
-
-
 def ort_options(threads: int) -> ort.SessionOptions:
     """ONNX Runtime's default session options (all graph optimisations, spinning on) with ``threads``
     intra-op threads."""
@@ -214,70 +209,23 @@ class OrtPoseNetwork:
         self.input = self.session.get_inputs()[0].name
 
     def __call__(self, images: torch.Tensor) -> dict:
-        heat, joints = self.session.run(None, {self.input: images.numpy()})
-        return {"heatmaps": [torch.from_numpy(heat)], "kp3d_norm": torch.from_numpy(joints)}
+        out = dict(zip(PoseOutputs.output_names, self.session.run(list(PoseOutputs.output_names),
+                                                                  {self.input: images.numpy()})))
+        return {"heatmaps": [torch.from_numpy(out["heatmaps"])], "kp3d_norm": torch.from_numpy(out["kp3d_norm"])}
 
 
-@contextlib.contextmanager
-def quiet_fds():
-    """Silence file descriptors 1 and 2 (the TorchScript exporter dumps its graph from C++ on failure)."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    with open(os.devnull, "w") as null:
-        os.dup2(null.fileno(), 1)
-        os.dup2(null.fileno(), 2)
-        try:
-            yield
-        finally:
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            for fd in saved:
-                os.close(fd)
-
-
-def export_pose_onnx(net: nn.Module, size: int, folder: Path) -> tuple[Path | None, list[str]]:
-    """Try the TorchScript-based exporter (``handkit.export``'s), then the torch.export-based one, with
-    a dynamic batch axis; (the ONNX file or None, one note per attempt)."""
-    wrapper = _PoseHeads(net).eval()
-    dummy = torch.zeros(HANDS, 3, size, size)
-    notes = []
-    path = folder / "pose_ts.onnx"
+def pose_onnx(net: nn.Module, size: int, folder: Path) -> tuple[Path, list[str]]:
+    """The pose net through :func:`handkit.export.export_pose_onnx` (dynamic batch) and its parity
+    with torch fp32 on random crops; (the ONNX file, notes)."""
     start = time.perf_counter()
-    try:
-        with torch.no_grad(), warnings.catch_warnings(), quiet_fds():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(wrapper, (dummy,), str(path), input_names=["images"],
-                              output_names=["heatmaps", "kp3d_norm"],
-                              dynamic_axes={"images": {0: "batch"}, "heatmaps": {0: "batch"}, "kp3d_norm": {0: "batch"}},
-                              opset_version=17, dynamo=False)
-        notes.append(f"TorchScript exporter (dynamo=False, opset 17): ok in {time.perf_counter() - start:.0f} s")
-        return path, notes
-    except Exception as e:  # noqa: BLE001 - the message goes into the report
-        first = str(e).split(" [Caused by")[0].splitlines()[0]
-        notes.append(f"TorchScript exporter (dynamo=False, opset 17) failed after {time.perf_counter() - start:.0f} s: "
-                     f"{type(e).__name__}: {first}")
-    path = folder / "pose_dynamo.onnx"
-    start = time.perf_counter()
-    try:
-        with torch.no_grad(), warnings.catch_warnings(), quiet_fds():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(wrapper, (dummy,), str(path), input_names=["images"],
-                              output_names=["heatmaps", "kp3d_norm"], opset_version=18, dynamo=True,
-                              dynamic_shapes=({0: torch.export.Dim("batch")},))
-        notes.append(f"torch.export-based exporter (dynamo=True, opset 18, dynamic batch): ok in "
-                     f"{time.perf_counter() - start:.0f} s")
-    except Exception as e:  # noqa: BLE001
-        notes.append(f"torch.export-based exporter (dynamo=True) failed after {time.perf_counter() - start:.0f} s: "
-                     f"{type(e).__name__}: {str(e).splitlines()[0]}")
-        return None, notes
+    path = export_pose_onnx(net, folder / f"pose_{size}.onnx", size)
+    notes = [f"handkit.export.export_pose_onnx (TorchScript exporter, opset 17): {time.perf_counter() - start:.0f} s"]
     images = torch.randn(HANDS, 3, size, size, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
-        ref = wrapper(images)
+        ref = net.eval()(images)
     got = OrtPoseNetwork(path, 1)(images)
-    diffs = [float((a - b).abs().max()) for a, b in zip((got["heatmaps"][0], got["kp3d_norm"]), ref)]
+    diffs = [float((got[k][0] if k == "heatmaps" else got[k]).sub(ref[k][-1] if k == "heatmaps" else ref[k]).abs().max())
+             for k in ("heatmaps", "kp3d_norm")]
     notes.append(f"ONNX Runtime vs torch fp32 on random crops: max |diff| heatmaps {diffs[0]:.1e}, "
                  f"normalised joints {diffs[1]:.1e}")
     return path, notes
@@ -333,6 +281,9 @@ class Chain:
     def __init__(self, label: str, backend, seq: RenderedSequence, settings: dict, note: str = ""):
         self.label, self.backend, self.note = label, backend, note
         self.pipeline = make_pipeline(backend, settings)
+        session = build_session(ROBOT)
+        self.robot, self.ik, self.mapper = session.robot, session.ik, session.mapper()
+        self.q = {a: self.robot.init_arm_q[a].copy() for a in self.robot.arms}
         self.player = FramePlayer(seq)
         self.times: dict[str, list[float]] = {s: [] for s in STAGES}
         self.hands_found: list[int] = []
@@ -345,12 +296,17 @@ class Chain:
         found = self.pipeline.stats["detections"]
         start = time.perf_counter()
         records, _ = self.pipeline.process(frame)
-        whole = time.perf_counter() - start
+        captured = time.perf_counter()
+        for arm, c in self.mapper.step(records).items():  # the commands the robot servos to
+            self.q[arm] = self.ik.solve(arm, self.q[arm], c.pos, c.quat,
+                                        max_delta=self.robot.max_joint_velocity[arm] / FPS).q
+        end = time.perf_counter()
         if not record:
             return
         stages = dict(self.backend.last)
-        stages["post"] = whole - sum(stages.values())
-        stages["whole"] = whole
+        stages["post"] = captured - start - sum(stages.values())
+        stages["command"] = end - captured
+        stages["whole"] = end - start
         for key, value in stages.items():
             self.times[key].append(value)
         self.hands_found.append(self.pipeline.stats["detections"] - found)
@@ -388,12 +344,12 @@ def handkit_blocks(args, settings: dict, seq: RenderedSequence, tmp: Path, rows:
         pose_size = int(pose_cfg["input_size"])
         models.append((size_label, "3DHandPoseNet", " ".join([f"experiment={POSE_EXPERIMENT}", *extra]),
                        f"{pose_size}²", n_params(pose_net)))
-        pose_onnx, export_notes = export_pose_onnx(pose_net, pose_size, tmp)
+        pose_onnx_path, export_notes = pose_onnx(pose_net, pose_size, tmp)
         notes[f"pose ONNX export, {size_label} ({pose_size}²)"] = export_notes
         print(f"{size_label}: pose ONNX export: {' / '.join(export_notes)}", flush=True)
         del pose_net
-        for det_name, experiment in DETECTORS.items():
-            overrides = [f"experiment={experiment}", *extra]
+        for det_name, (experiment, variant) in DETECTORS.items():
+            overrides = [f"experiment={experiment}", *extra, *variant.get(size_label, [])]
             det_ckpt, det_net, det_cfg = write_run(tmp / f"{det_name}_{len(models)}", overrides, ("model",))
             det_size = int(det_cfg["input_size"])
             models.append((size_label, det_name, " ".join(overrides), f"{det_size}²", n_params(det_net)))
@@ -406,14 +362,11 @@ def handkit_blocks(args, settings: dict, seq: RenderedSequence, tmp: Path, rows:
                     rows.append((size_label, det_name, det_size, pose_size, spec.name, None,
                                  "skipped: no native bf16 on this CPU (emulated, slow)"))
                     continue
-                if spec.onnx and pose_onnx is None:
-                    note = "detector ONNX, pose torch fp32 (pose export failed)"
-                else:
-                    note = ""
+                note = ""
                 nets = HandkitNets(str(det_onnx if spec.onnx else det_ckpt), str(pose_ckpt), max_hands=HANDS,
                                    precision=spec.precision, channels_last=spec.channels_last)
-                if spec.onnx and pose_onnx is not None:
-                    nets.pose.network = OrtPoseNetwork(pose_onnx, args.threads)
+                if spec.onnx:
+                    nets.pose.network = OrtPoseNetwork(pose_onnx_path, args.threads)
                 if spec.precision == "bf16" and not native:
                     note = "bf16 emulated (no native bf16 on this CPU)"
                 chains.append(Chain(label, StagedHandkit(nets, seq), seq, settings, note))
@@ -490,18 +443,23 @@ def write_report(out: Path, args, rows, mp_rows, models, notes, mp_status, load_
          f"network + max-pool peak decoding, top 10, + box mapping); *crop* = `PoseEstimator.crops` of the "
          f"{HANDS} hands; *pose* = `PoseEstimator.predict` ({HANDS} crops as one batch) + `lift`; *wrist + track + "
          f"filter* = the rest of `process`: `HandTracker`, depth wrist, One Euro `HandFilter` (settings of "
-         f"`conf/capture/settings.yaml`) and record building. Networks are loaded from temporary run folders "
-         f"(`config.yaml` + `checkpoints/last.ckpt`) by the `handkit` backend (`load_detector` / `load_estimator`)."),
+         f"`conf/capture/settings.yaml`) and record building; then *mapping + IK* = `TeleopMapper.step` of the "
+         f"frame's records and one `DLSIK.solve` per arm of {ROBOT} (the joint command). *capture -> command* is "
+         f"all of it. Networks are loaded from temporary run folders "
+         f"(`config.yaml` + `checkpoints/last.ckpt`) by the `handkit` backend (`load_detector` / `load_estimator`). "
+         f"*duhandlocnet body ½*: DuHandLocNet with `model.body_input_size` half the detector's input."),
         "",
-        (f"Paths: *eager fp32*; *fp32, channels_last* (`channels_last=true`); *bf16 autocast* (`precision=bf16`); *bf16 autocast, channels_last*; "
+        (f"Paths (`backends.handkit.precision` / `channels_last`, :mod:`handkit.inference`; every torch path "
+         f"folds conv-BN pairs): *eager fp32* (`precision=fp32 channels_last=false`); *fp32, channels_last*; "
+         f"*bf16, channels_last* (`precision=bf16`: weights cast once, the default `auto` on this CPU); "
          f"*ONNX Runtime*: the detector's `handkit-export` graph (`export_onnx`, k = 10) through "
          f"`load_detector` (its session has ONNX Runtime's default options, so --threads does not reach it: "
-         f"intra-op threads = the physical cores) and the pose net exported by `torch.onnx.export(dynamo=True)` "
-         f"in this benchmark (handkit has no pose export; see the notes), run by a session of its own with "
+         f"intra-op threads = the physical cores) and the pose net's `handkit.export.export_pose_onnx` graph, "
+         f"run by a session of its own with "
          f"{args.threads} intra-op threads. In that path the two spinning sessions and the numpy stages after "
          f"them share the cores, which its pose and wrist + track + filter times include. This CPU "
-         + ("**has native bf16** (AMX-BF16 / AVX512-BF16): bf16 autocast runs on the bf16 units."
-            if native else "**has no native bf16**: bf16 autocast is emulated and slow; it is timed at the CPU "
+         + ("**has native bf16** (AMX-BF16 / AVX512-BF16): bf16 runs on the bf16 units."
+            if native else "**has no native bf16**: bf16 is emulated and slow; it is timed at the CPU "
             "preset only.")),
         "",
         "## Networks",
@@ -533,10 +491,10 @@ def write_report(out: Path, args, rows, mp_rows, models, notes, mp_status, load_
                      f"{1 / np.median(res['whole']):.2f} | {note} |")
     lines += [
         "",
-        ("Fastest path per stage (by median) and block; *best mix* = the sum of the fastest detect, crop, pose and "
-         "wrist + track + filter medians (paths combined: not timed as one chain):"),
+        ("Fastest path per stage (by median) and block; *best mix* = the sum of the fastest detect, crop, pose, "
+         "wrist + track + filter and mapping + IK medians (paths combined: not timed as one chain):"),
         "",
-        "| size | detector | detect | pose | whole chain | whole chain ms | frames/s | best mix ms |",
+        "| size | detector | detect | pose | capture -> command | capture -> command ms | frames/s | best mix ms |",
         "| --- | --- | --- | --- | --- | ---: | ---: | ---: |",
     ]
     timed = [r for r in rows if r[5] is not None]
@@ -544,7 +502,7 @@ def write_report(out: Path, args, rows, mp_rows, models, notes, mp_status, load_
     for size_label, det in dict.fromkeys((r[0], r[1]) for r in timed):
         block = [r for r in timed if r[:2] == (size_label, det)]
         fastest = {s: min(block, key=lambda r: np.median(r[5][s])) for s in STAGES}
-        mix = sum(np.median(fastest[s][5][s]) for s in ("detect", "crop", "pose", "post"))
+        mix = sum(np.median(fastest[s][5][s]) for s in ("detect", "crop", "pose", "post", "command"))
         whole = np.median(fastest["whole"][5]["whole"])
         best_whole[size_label, det] = (whole, fastest["whole"][4], np.percentile(fastest["whole"][5]["whole"], 90))
         lines.append(f"| {size_label} | {det} | {fastest['detect'][4]} ({1e3 * np.median(fastest['detect'][5]['detect']):.1f} ms) "
@@ -556,7 +514,7 @@ def write_report(out: Path, args, rows, mp_rows, models, notes, mp_status, load_
             continue
         met = "**met**" if whole <= GOAL_S else "**not met**"
         lines.append(
-            f"- paper-size chain with {det}: fastest whole chain {whole:.3f} s per frame median, {p90:.3f} s p90 "
+            f"- paper-size chain with {det}: fastest capture -> command {whole:.3f} s per frame median, {p90:.3f} s p90 "
             f"({path}, {1 / whole:.2f} frames/s), against the goal of ≤ {GOAL_S:.2f} s per frame with "
             f"{args.threads} threads on this {os.cpu_count()}-core CPU: {met} by the median ({whole / GOAL_S:.2f}x "
             f"the goal{'; the p90 frame is over it' if whole <= GOAL_S < p90 else ''}); "
@@ -603,6 +561,14 @@ def write_report(out: Path, args, rows, mp_rows, models, notes, mp_status, load_
     with atomic_output_file(out, TOOL) as tmp:
         tmp.write_text("\n".join(lines), encoding="utf-8")
     print(f"wrote {out}")
+    summary = {"command": command.strip(), "threads": args.threads, "goal_s": GOAL_S, "quick": bool(args.quick),
+               "machine": machine_line(),
+               "chains": [{"size": size_label, "detector": det, "detector_input": det_size, "pose_input": pose_size,
+                           "path": path, "median_s": {k: float(np.median(v)) for k, v in res.items()},
+                           "p90_s": float(np.percentile(res["whole"], 90))}
+                          for size_label, det, det_size, pose_size, path, res, _ in rows if res is not None]}
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "capture.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
 
 
 def main() -> None:

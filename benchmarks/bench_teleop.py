@@ -17,6 +17,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -32,6 +33,7 @@ from handkit.teleop.session import build_session
 from handkit.teleop.sim import FRAME_RATE
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
+RESULTS = Path(__file__).resolve().parent / "results"  # machine-readable, read by benchmarks/perf_report.py
 ROBOTS = ("baxter_inspire", "ur5_inspire")
 
 
@@ -83,9 +85,13 @@ def main() -> None:
         "| robot | arms | frames | median ms | p90 ms | max ms |",
         "|---|---|---|---|---|---|",
     ]
+    results = {"command": "python benchmarks/bench_teleop.py " + " ".join(sys.argv[1:]), "goal_frame_ms": 0.5,
+               "goal_realtime": 10.0, "frames": {}, "sim": {}}
     for name in ROBOTS:
         ms = frame_times_ms(name, args.repeats)
         arms = 2 if name == "baxter_inspire" else 1
+        results["frames"][name] = {"arms": arms, "median_ms": float(np.median(ms)),
+                                   "p90_ms": float(np.percentile(ms, 90)), "max_ms": float(ms.max())}
         lines.append(f"| {name} | {arms} | {ms.size} | {np.median(ms):.3f} | {np.percentile(ms, 90):.3f} | "
                      f"{ms.max():.3f} |")
         print(lines[-1], flush=True)
@@ -101,6 +107,7 @@ def main() -> None:
     ]
     for scenario in ("circle", "box_carry", "cup_insertion"):
         sim_s, wall_s = sim_speed(scenario)
+        results["sim"][scenario] = {"simulated_s": sim_s, "wall_s": wall_s, "realtime": sim_s / wall_s}
         lines.append(f"| {scenario} | {sim_s:.2f} | {wall_s:.2f} | {sim_s / wall_s:.1f} |")
         print(lines[-1], flush=True)
     lines += ["", machine_line()]
@@ -111,6 +118,9 @@ def main() -> None:
     REPORTS.mkdir(exist_ok=True)
     (REPORTS / "teleop_speed.md").write_text("\n".join(lines))
     print(f"wrote {REPORTS / 'teleop_speed.md'}")
+    results["machine"] = machine_line()
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "teleop.json").write_text(json.dumps(results, indent=1))
 
 
 if __name__ == "__main__":
