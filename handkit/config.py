@@ -12,8 +12,22 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, OmegaConf
 
-#: The config tree: ``$HANDKIT_CONF`` when set, else the repository's top-level ``conf/``.
-CONF_DIR = str(Path(os.environ.get("HANDKIT_CONF", Path(__file__).resolve().parents[1] / "conf")))
+def find_conf_dir() -> Path:
+    """The config tree: ``$HANDKIT_CONF`` when set; else the copy an installed wheel carries
+    (``handkit/conf``, package data); else the source checkout's top-level ``conf/`` (an editable
+    install). A user's own config folder goes beside it with Hydra's ``--config-dir DIR`` or
+    ``hydra.searchpath=[file://DIR]`` (README, "Your own configs")."""
+    if "HANDKIT_CONF" in os.environ:
+        return Path(os.environ["HANDKIT_CONF"])
+    package = Path(__file__).resolve().parent
+    for candidate in (package / "conf", package.parent / "conf"):
+        if (candidate / "train.yaml").is_file():
+            return candidate
+    raise FileNotFoundError(f"handkit: no config tree found at {package / 'conf'} (installed wheel) or "
+                            f"{package.parent / 'conf'} (source checkout); set HANDKIT_CONF to a copy of conf/")
+
+
+CONF_DIR = str(find_conf_dir())
 
 
 def cpu_has_native_bf16() -> bool:
