@@ -18,7 +18,7 @@ import numpy as np
 from handkit.rotations import rotmat_to_quat
 from handkit.teleop.ik import DLSIK
 from handkit.teleop.robot.model import RobotModel
-from handkit.teleop.simlog import FRAME_FIELDS, STEP_FIELDS, ArmLog, ObjectLog, SimLog
+from handkit.teleop.simlog import FRAME_FIELDS, ArmLog, ObjectLog, SimLog
 from handkit.teleop.types import ArmCommand
 
 FRAME_RATE = 30.0
@@ -32,6 +32,10 @@ def initial_commands(robot: RobotModel, ik: DLSIK) -> dict[str, ArmCommand]:
         pos, quat = ik.fk(arm, robot.init_arm_q[arm])
         commands[arm] = ArmCommand(pos=pos, quat=quat, hand=np.zeros(6))
     return commands
+
+
+#: The per-step log fields that hold the frame's command: recorded once per frame, repeated per step.
+FRAME_TARGETS = ("pos_target", "quat_target", "pos_ik", "quat_ik", "hand_target", "arm_q_target")
 
 
 def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]], ik: DLSIK | None = None,
@@ -55,9 +59,13 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
     counts = dict.fromkeys(COUNT_NAMES, 0)
     t: list[float] = []
     frame_t: list[float] = []
-    rows = {a: {name: [] for name in STEP_FIELDS + FRAME_FIELDS} for a in robot.arms}
-    tcp_rot: dict[str, list] = {a: [] for a in robot.arms}  # (3, 3) per step, -> quat_actual at the end
-    objects = {o: ([], []) for o in robot.objects}  # (pos, quat) per step
+    steps_per_frame: list[int] = []
+    # per frame: what the arms were commanded (constant over the frame's physics steps)
+    frame_rows = {a: {name: [] for name in FRAME_TARGETS + FRAME_FIELDS} for a in robot.arms}
+    # per physics step: one copy of the whole state each (sliced per arm / object at the end)
+    sites = [robot.tcp_site[a] for a in robot.arms]
+    bodies = list(robot.objects.values())
+    qpos_log, site_pos_log, site_rot_log, body_pos_log, body_quat_log = [], [], [], [], []
     pair_names = hand_object_pairs(robot)
     contact_names = sorted(set(pair_names.values()))
     pair_index = np.full((model.nbody, model.nbody), -1, np.int64)  # (body, body) -> contact_names index
@@ -94,44 +102,48 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
         for a in robot.arms:
             data.ctrl[robot.arm_actuators[a]] = q_ik[a]
             hand_target[a] = robot.set_hand(data, a, command[a].hand)
-            rows[a]["frame_pos_target"].append(command[a].pos)
-            rows[a]["frame_compute_s"].append(compute)
-            rows[a]["frame_hold"].append(float(held[a]))
+            row = frame_rows[a]
+            for name, value in (("pos_target", command[a].pos), ("quat_target", command[a].quat),
+                                ("pos_ik", ik_pose[a][0]), ("quat_ik", ik_pose[a][1]),
+                                ("hand_target", hand_target[a]), ("arm_q_target", q_ik[a]),
+                                ("frame_pos_target", command[a].pos), ("frame_compute_s", compute),
+                                ("frame_hold", float(held[a]))):
+                row[name].append(value)
         frame_t.append(data.time)
         n_steps = round((k + 1) * frame_dt / dt) - round(k * frame_dt / dt)
+        steps_per_frame.append(n_steps)
         for _ in range(n_steps):
             mujoco.mj_step(model, data)
             t.append(data.time)
-            for a in robot.arms:
-                site, row = robot.tcp_site[a], rows[a]
-                row["pos_target"].append(command[a].pos)
-                row["quat_target"].append(command[a].quat)
-                row["pos_ik"].append(ik_pose[a][0])
-                row["quat_ik"].append(ik_pose[a][1])
-                row["pos_actual"].append(data.site_xpos[site].copy())
-                tcp_rot[a].append(data.site_xmat[site].reshape(3, 3).copy())
-                row["hand_target"].append(hand_target[a])
-                row["hand_actual"].append(data.qpos[robot.hand_qpos[a]].copy())
-                row["arm_q_target"].append(q_ik[a])
-                row["arm_q_actual"].append(data.qpos[robot.arm_qpos[a]].copy())
-            for o, body in robot.objects.items():
-                objects[o][0].append(data.xpos[body].copy())
-                objects[o][1].append(data.xquat[body].copy())
+            qpos_log.append(data.qpos.copy())
+            site_pos_log.append(data.site_xpos[sites])  # fancy indexing copies
+            site_rot_log.append(data.site_xmat[sites])
+            if bodies:
+                body_pos_log.append(data.xpos[bodies])
+                body_quat_log.append(data.xquat[bodies])
             if contact_names and data.ncon:
-                bodies = model.geom_bodyid[data.contact.geom]  # (ncon, 2)
-                hit = pair_index[bodies[:, 0], bodies[:, 1]]
+                pair = model.geom_bodyid[data.contact.geom]  # (ncon, 2) body ids
+                hit = pair_index[pair[:, 0], pair[:, 1]]
                 np.add.at(contact_counts, hit[hit >= 0], 1)
         k += 1
     if k == 0:
         raise ValueError("simulate: frames is empty")
-    for a in robot.arms:
-        rows[a]["quat_actual"] = rotmat_to_quat(np.asarray(tcp_rot[a]).reshape(-1, 3, 3))
     f64 = lambda value: np.asarray(value, dtype=np.float64)
+    repeat = np.asarray(steps_per_frame)
+    qpos, site_pos, site_rot = np.asarray(qpos_log), np.asarray(site_pos_log), np.asarray(site_rot_log)
+    arms = {}
+    for i, a in enumerate(robot.arms):
+        rows = {name: f64(frame_rows[a][name]) for name in FRAME_FIELDS}
+        rows |= {name: np.repeat(f64(frame_rows[a][name]), repeat, axis=0) for name in FRAME_TARGETS}
+        rows |= {"pos_actual": site_pos[:, i], "quat_actual": rotmat_to_quat(site_rot[:, i].reshape(-1, 3, 3)),
+                 "hand_actual": qpos[:, robot.hand_qpos[a]], "arm_q_actual": qpos[:, robot.arm_qpos[a]]}
+        arms[a] = ArmLog(**{name: f64(value) for name, value in rows.items()})
+    body_pos, body_quat = np.asarray(body_pos_log), np.asarray(body_quat_log)
     return SimLog(
         t=f64(t),
         frame_t=f64(frame_t),
-        arms={a: ArmLog(**{name: f64(value) for name, value in rows[a].items()}) for a in robot.arms},
-        objects={o: ObjectLog(f64(pos), f64(quat)) for o, (pos, quat) in objects.items()},
+        arms=arms,
+        objects={o: ObjectLog(f64(body_pos[:, j]), f64(body_quat[:, j])) for j, o in enumerate(robot.objects)},
         counts=counts,
         contacts={name: int(n) for name, n in zip(contact_names, contact_counts)},
     )
