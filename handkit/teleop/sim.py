@@ -71,7 +71,7 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
     pair_index = np.full((model.nbody, model.nbody), -1, np.int64)  # (body, body) -> contact_names index
     for (b1, b2), name in pair_names.items():
         pair_index[b1, b2] = contact_names.index(name)
-    contact_counts = np.zeros(len(contact_names), np.int64)
+    contact_hits: list[np.ndarray] = []  # per step with contacts: (ncon,) pair index or -1
     iterator = iter(frames)
     k = 0
     while True:
@@ -123,8 +123,7 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
                 body_quat_log.append(data.xquat[bodies])
             if contact_names and data.ncon:
                 pair = model.geom_bodyid[data.contact.geom]  # (ncon, 2) body ids
-                hit = pair_index[pair[:, 0], pair[:, 1]]
-                np.add.at(contact_counts, hit[hit >= 0], 1)
+                contact_hits.append(pair_index[pair[:, 0], pair[:, 1]])
         k += 1
     if k == 0:
         raise ValueError("simulate: frames is empty")
@@ -139,6 +138,8 @@ def simulate(robot: RobotModel, frames: Iterable[Mapping[str, ArmCommand | None]
                  "hand_actual": qpos[:, robot.hand_qpos[a]], "arm_q_actual": qpos[:, robot.arm_qpos[a]]}
         arms[a] = ArmLog(**{name: f64(value) for name, value in rows.items()})
     body_pos, body_quat = np.asarray(body_pos_log), np.asarray(body_quat_log)
+    hits = np.concatenate(contact_hits) if contact_hits else np.zeros(0, np.int64)
+    contact_counts = np.bincount(hits[hits >= 0], minlength=len(contact_names))
     return SimLog(
         t=f64(t),
         frame_t=f64(frame_t),
