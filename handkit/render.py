@@ -1,8 +1,9 @@
 """Capsule z-buffer renderer: tapered capsules and flat convex polygons -> RGB, depth and label mask.
 
 Geometry is in the camera frame (mm; x right, y down, z forward), pinhole K (3, 3). Per primitive
-only the pixels of its projected bounding box are evaluated, vectorised with numpy (cv2 fills the
-polygons). A capsule pixel's depth is the axis depth minus the capsule's half-thickness there, its
+only the pixels of its projected bounding box are evaluated, vectorised with numpy (capsules with
+similar box sizes together, cv2 fills the polygons); visibility comes first, normals and shading once
+for the covered pixels. A capsule pixel's depth is the axis depth minus the capsule's half-thickness there, its
 normal comes from the screen-space offset to the axis; a polygon pixel's depth is the ray / plane
 intersection. Shading: Lambert + ambient + a Blinn specular term, one random light.
 :func:`compose` gives per frame:
@@ -72,12 +73,28 @@ def rasterize(
     caps: Capsules, K: np.ndarray, height: int, width: int, light: np.ndarray, ambient: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Render capsules and polygons -> shaded colour (H, W, 3) float32 0..1, z-buffer (H, W) float32 mm
-    (inf = empty), labels (H, W) uint8. Visibility first (z, normal, primitive id), shading once at the end.
+    (inf = empty), labels (H, W) uint8. See :func:`_render`."""
+    covered, rgb_on, zbuf, lab = _render(caps, K, height, width, light, ambient)
+    rgb = np.zeros((height * width, 3), np.float32)
+    for ch in range(3):
+        rgb[:, ch][covered] = rgb_on[ch]
+    return rgb.reshape(height, width, 3), zbuf, lab
+
+
+def _render(
+    caps: Capsules, K: np.ndarray, height: int, width: int, light: np.ndarray, ambient: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Render capsules and polygons -> covered pixels (M,) flat indices in raster order, their shaded
+    colour (3, M) float32 0..1, z-buffer (H, W) float32 mm (inf = empty), labels (H, W) uint8.
+
+    The depth of capsules with similar box sizes is computed together over one padded stack of boxes
+    (:func:`_capsule_depth`). The z-buffer then takes the capsules in list order and the polygons after
+    them, each claiming the pixels of its box where it is strictly nearer (a tie keeps the earlier
+    primitive) and recording only its index there; normals and shading follow once, for the covered
+    pixels.
     """
     a, b, ra, rb, color, label = caps.arrays()
-    zbuf = np.full((height, width), np.inf, np.float32)
-    normal = np.zeros((height, width, 3), np.float32)
-    prim = np.full((height, width), -1, np.int32)
+    n_caps = len(a)
     f = 0.5 * (K[0, 0] + K[1, 1])
     ok = (a[:, 2] > 1.0) & (b[:, 2] > 1.0)
     pa, pb = project(a, K).astype(np.float32), project(b, K).astype(np.float32)
@@ -87,55 +104,130 @@ def rasterize(
     hi = np.minimum(
         np.ceil(np.maximum(pa + rpa[:, None], pb + rpb[:, None])).astype(int) + 1, [width, height]
     )
-    d, dz, dr = pb - pa, (b[:, 2] - a[:, 2]).astype(np.float32), (rb - ra).astype(np.float32)
+    d = pb - pa
     l2 = (d * d).sum(1)
-    za, ra32, drp = a[:, 2].astype(np.float32), ra.astype(np.float32), rpb - rpa
-    for i in np.flatnonzero(ok & (lo[:, 0] < hi[:, 0]) & (lo[:, 1] < hi[:, 1])):
-        (x0, y0), (x1, y1) = lo[i], hi[i]
-        X = np.arange(x0, x1, dtype=np.float32)[None, :] - pa[i, 0]
-        Y = np.arange(y0, y1, dtype=np.float32)[:, None] - pa[i, 1]
-        dx, dy = d[i]
-        if l2[i] > 1e-6:  # t: position of the closest axis point, 0 at a, 1 at b
-            t = np.minimum(np.maximum((X * (dx / l2[i]) + Y * (dy / l2[i])), 0.0), 1.0)
-        else:
-            t = np.zeros((y1 - y0, x1 - x0), np.float32)
-        ex, ey = X - t * dx, Y - t * dy
-        r = rpa[i] + t * drp[i]
-        q = 1.0 - (ex * ex + ey * ey) / (r * r)
-        h = np.sqrt(np.maximum(q, 0.0))  # normal's component towards the camera
-        z = za[i] + t * dz[i] - (ra32[i] + t * dr[i]) * h
+    sphere = l2 <= 1e-6  # t = 0 everywhere
+    c = np.divide(d, l2[:, None], out=np.zeros_like(d), where=~sphere[:, None])
+    params = np.array(
+        [
+            pa[:, 0],
+            pa[:, 1],
+            d[:, 0],
+            d[:, 1],
+            c[:, 0],
+            c[:, 1],
+            rpa,
+            rpb - rpa,
+            a[:, 2],
+            b[:, 2] - a[:, 2],
+            ra,
+            rb - ra,
+        ],
+        np.float32,
+    )
+    size = hi - lo
+    keep = np.flatnonzero(ok & (size > 0).all(1))
+    depth = {}  # capsule index -> z (h, w) float32 mm over its box, inf off the capsule
+    for g, (w, h) in _box_groups(size[keep]):
+        idx = keep[g]
+        z = _capsule_depth(lo[idx], w, h, params[:, idx], sphere[idx])
+        for j, (i, (sw, sh)) in enumerate(zip(idx.tolist(), size[idx].tolist())):
+            depth[i] = z[j, :sh, :sw]
+    zbuf = np.full((height, width), np.inf, np.float32)
+    prim = np.full((height, width), -1, np.intp)  # primitive index, -1: empty
+    for i, (x0, y0, x1, y1) in zip(keep.tolist(), np.concatenate([lo, hi], 1)[keep].tolist()):
         zsub = zbuf[y0:y1, x0:x1]
-        upd = (q > 0) & (z < zsub)
-        if not upd.any():
-            continue
-        np.copyto(zsub, z, where=upd)
-        nsub = normal[y0:y1, x0:x1]
-        np.copyto(nsub[..., 0], ex / r, where=upd)
-        np.copyto(nsub[..., 1], ey / r, where=upd)
-        np.copyto(nsub[..., 2], -h, where=upd)
+        upd = depth[i] < zsub
+        np.copyto(zsub, depth[i], where=upd)
         np.copyto(prim[y0:y1, x0:x1], i, where=upd)
-    colors, labels = [color.astype(np.float32)], [label]
-    for k, (verts, col, lbl) in enumerate(caps.polygons):
-        _fill_polygon(verts, len(a) + k, K, zbuf, normal, prim)
-        colors.append(col[None])
-        labels.append(np.array([lbl], np.uint8))
-    rgb = np.zeros((height, width, 3), np.float32)
-    lab = np.zeros((height, width), np.uint8)
-    on = prim >= 0
-    ids, n = prim[on], normal[on]
+    normals = np.zeros((n_caps + len(caps.polygons), 3))  # per primitive, polygons only (unit)
+    for k, (verts, _, _) in enumerate(caps.polygons):
+        _fill_polygon(verts, K, zbuf, prim, n_caps + k, normals[n_caps + k])
+    y, x = np.nonzero(prim >= 0)  # covered pixels, raster order
+    covered = y * width + x
+    p = prim.take(covered)
+    n = normals.astype(np.float32).take(p, 0)
+    on_cap = p < n_caps
+    pc = p[on_cap]
+    pp = params[:8].take(pc, 1)
+    X, Y = x[on_cap].astype(np.float32) - pp[0], y[on_cap].astype(np.float32) - pp[1]
+    _, ex, ey, r, _, hz = _axis_offsets(X, Y, pp, sphere[pc])
+    for ch, v in enumerate((ex / r, ey / r, -hz)):
+        n[:, ch][on_cap] = v
     half = light + np.array([0.0, 0.0, -1.0])
     half /= np.linalg.norm(half)
     shade = ambient + (1.0 - ambient) * np.maximum(n @ light.astype(np.float32), 0.0)
     spec = 0.12 * np.maximum(n @ half.astype(np.float32), 0.0) ** 16
-    rgb[on] = shade[:, None] * np.concatenate(colors)[ids] + spec[:, None]
-    lab[on] = np.concatenate(labels)[ids]
-    return rgb, zbuf, lab
+    poly_color = np.reshape([poly[1] for poly in caps.polygons], (-1, 3))
+    albedo = np.concatenate([color, poly_color]).T.astype(np.float32, order="C")  # (3, primitives)
+    rgb_on = albedo.take(p, 1) * shade + spec
+    lab = np.zeros(height * width, np.uint8)
+    lab[covered] = np.concatenate([label, [poly[2] for poly in caps.polygons]]).astype(np.uint8).take(p)
+    return covered, rgb_on, zbuf, lab.reshape(height, width)
+
+
+def _box_groups(size: np.ndarray) -> list[tuple[np.ndarray, tuple[int, int]]]:
+    """Group boxes (n, 2) of w, h px by the power-of-two class of both sides -> [(indices, (w, h))],
+    (w, h) the group's largest sides, which pad each member's side to less than twice its length."""
+    cls = np.ceil(np.log2(size)).astype(int)
+    key = cls[:, 0] * 64 + cls[:, 1]
+    order = np.argsort(key, kind="stable")
+    starts = np.flatnonzero(np.diff(key[order], prepend=-1))
+    pads = np.maximum.reduceat(size[order], starts, axis=0)
+    return list(zip(np.split(order, starts[1:]), map(tuple, pads.tolist())))
+
+
+def _axis_offsets(X: np.ndarray, Y: np.ndarray, p: np.ndarray, sphere: np.ndarray) -> tuple[np.ndarray, ...]:
+    """A pixel's place relative to its capsule -> t, ex, ey, r, q, hz, float32 of the broadcast shape.
+
+    X, Y: pixel minus axis start px; p (>= 8, ...) per-capsule parameters, rows as in
+    :func:`_capsule_depth`; sphere: True where t is 0. t in [0, 1]: the closest axis point (0 at a); ex, ey: offset from it,
+    px; r: radius there, px; q = 1 - |e|^2 / r^2 (> 0 on the capsule); hz = sqrt(max(q, 0)), the
+    normal's component towards the camera.
+    """
+    t = X * p[4] + Y * p[5]
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, 1.0, out=t)
+    if sphere.any():
+        np.copyto(t, 0.0, where=sphere)
+    ex = X - t * p[2]
+    ey = Y - t * p[3]
+    r = t * p[7]
+    r += p[6]
+    q = ex * ex
+    q += ey * ey
+    q /= r * r
+    np.subtract(1.0, q, out=q)
+    hz = np.sqrt(np.maximum(q, 0.0))
+    return t, ex, ey, r, q, hz
+
+
+def _capsule_depth(corner: np.ndarray, w: int, h: int, params: np.ndarray, sphere: np.ndarray) -> np.ndarray:
+    """Near-surface depth of n capsules over (h, w) px boxes -> z (n, h, w) float32 mm, inf off the capsule.
+
+    corner (n, 2) int: the boxes' top-left pixels; params (12, n) float32 per capsule: axis start px
+    (u, v), axis px (du, dv), axis / |axis|^2 (u, v; 0 for a sphere), radius px at a and its change to
+    b, depth mm at a and its change, radius mm at a and its change; sphere (n,) bool.
+    """
+    p = params[..., None, None]
+    X = (corner[:, 0, None] + np.arange(w)).astype(np.float32)[:, None, :] - p[0]  # (n, 1, w)
+    Y = (corner[:, 1, None] + np.arange(h)).astype(np.float32)[:, :, None] - p[1]  # (n, h, 1)
+    t, _, _, _, q, hz = _axis_offsets(X, Y, p, sphere[:, None, None])
+    z = t * p[9]
+    z += p[8]
+    t *= p[11]
+    t += p[10]
+    t *= hz
+    z -= t
+    np.copyto(z, np.inf, where=q <= 0)
+    return z
 
 
 def _fill_polygon(
-    verts: np.ndarray, prim_id: int, K: np.ndarray, zbuf: np.ndarray, normal: np.ndarray, prim: np.ndarray
+    verts: np.ndarray, K: np.ndarray, zbuf: np.ndarray, prim: np.ndarray, prim_id: int, normal_out: np.ndarray
 ) -> None:
-    """z-buffer one flat convex polygon (m, 3) in place; depth from the ray / plane intersection."""
+    """z-buffer one flat convex polygon (m, 3) in place: where it is nearer, set zbuf and write prim_id
+    to prim (H, W); its unit normal goes to normal_out (3,). Depth: ray / plane intersection."""
     if (verts[:, 2] <= 1.0).any():
         return
     height, width = zbuf.shape
@@ -144,10 +236,12 @@ def _fill_polygon(
     x1, y1 = np.minimum(np.ceil(uv.max(0)).astype(int) + 1, [width, height])
     if x0 >= x1 or y0 >= y1:
         return
-    nrm = np.cross(verts[1] - verts[0], verts[2] - verts[0])
+    e1, e2 = verts[1] - verts[0], verts[2] - verts[0]
+    nrm = e1[[1, 2, 0]] * e2[[2, 0, 1]] - e1[[2, 0, 1]] * e2[[1, 2, 0]]  # cross product
     nrm /= np.linalg.norm(nrm)
     if nrm @ verts[0] > 0:  # face the camera
         nrm = -nrm
+    normal_out[:] = nrm
     inside = np.zeros((y1 - y0, x1 - x0), np.uint8)
     cv2.fillConvexPoly(inside, np.rint((uv - [x0, y0]) * 16).astype(np.int32), 1, cv2.LINE_8, 4)
     rx = ((np.arange(x0, x1) - K[0, 2]) / K[0, 0])[None, :]
@@ -157,7 +251,6 @@ def _fill_polygon(
     zsub = zbuf[y0:y1, x0:x1]
     upd = (inside > 0) & (z > 1.0) & (z < zsub)
     zsub[upd] = z[upd]
-    normal[y0:y1, x0:x1][upd] = nrm
     prim[y0:y1, x0:x1][upd] = prim_id
 
 
@@ -209,11 +302,16 @@ def compose(
     """Rasterise over a random background -> rgb uint8, depth uint16 mm, mask uint8, z-buffer float32."""
     bg = background(rng, height, width)
     light = random_light(rng)
-    fg, zbuf, mask = rasterize(caps, K, height, width, light, ambient=rng.uniform(0.25, 0.5))
+    covered, fg, zbuf, mask = _render(caps, K, height, width, light, ambient=rng.uniform(0.25, 0.5))
     gain = rng.uniform(0.85, 1.2)
-    fg8 = cv2.convertScaleAbs(fg, alpha=255.0 * gain)  # saturating cast to uint8
+    shown = mask.take(covered) > 0  # pixels of a primitive labelled background keep the background
+    if not shown.all():
+        covered, fg = covered[shown], fg[:, shown]
+    if covered.size:
+        fg8 = cv2.convertScaleAbs(fg, alpha=255.0 * gain)  # saturating cast to uint8
+        for ch in range(3):
+            bg.reshape(-1, 3)[:, ch][covered] = fg8[ch]
     on = mask > 0
-    np.copyto(bg, fg8, where=on[..., None])
     rgb = cv2.GaussianBlur(bg, (3, 3), rng.uniform(0.3, 0.9))
     amp = int(rng.integers(1, 6))
     noise = rng.integers(0, 2 * amp + 1, rgb.shape, dtype=np.uint8)
