@@ -131,9 +131,12 @@ def load_classifier(path: str | Path, precision: str = "fp32", channels_last: bo
     run's ``config.yaml``, torch on the :func:`~handkit.inference.inference_path` of ``precision`` /
     ``channels_last``) or its
     ``handkit-export`` graph (``.onnx``: settings from its metadata, ONNX Runtime; precision and
-    channels_last do not apply). ``what`` names the setting in errors."""
+    channels_last do not apply). ``what`` names the setting in errors. ``auto`` is fp32 here: the
+    EfficientNets' depthwise convolutions have no fast bf16 kernel, and bf16 measured slower than
+    fp32 (reports/perf.md); the fast path for this network is its ONNX graph."""
     path = Path(path)
-    execution = inference_path(precision, channels_last, what)  # checks the names now, not at the first frame
+    # checks the names now, not at the first frame
+    execution = inference_path("fp32" if precision == "auto" else precision, channels_last, what)
     if path.suffix == ".onnx":
         return _load_onnx(path, what)
     net, run = load_run_network(path, what)

@@ -34,11 +34,11 @@ from omegaconf import DictConfig, OmegaConf
 
 from handkit.capture.classifier import load_classifier
 from handkit.capture.estimators import load_detector, load_estimator, untrained_estimator
-from handkit.inference import inference_path
 from handkit.capture.pipeline import open_capture_source, pipeline_from_settings
 from handkit.capture.records import HandRecord, read_records, records_from_dataset
 from handkit.config import CONF_DIR, register_resolvers
 from handkit.data.schema import read_dataset
+from handkit.inference import inference_path
 from handkit.metrics.record import write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 from handkit.reports.teleop import trajectory_plot
@@ -155,7 +155,7 @@ def classified_gesture_stream(cfg: DictConfig, reference: MappingConfig) -> tupl
         raise ValueError("scenario=gestures with pilot=closed_loop needs pilot.classifier=<a HandClasNet checkpoint "
                          "or ONNX file> (handkit-train experiment=cls_handclasnet trains one)")
     execution = inference_path(p.precision, p.channels_last, "pilot")
-    classifier = load_classifier(p.classifier, execution.precision, execution.channels_last, "pilot.classifier")
+    classifier = load_classifier(p.classifier, p.precision, p.channels_last, "pilot.classifier")
     missing = sorted(set(sc.gestures) - set(classifier.classes))
     if missing:
         raise ValueError(f"pilot.classifier={p.classifier}: its classes {list(classifier.classes)} lack the scenario's "
@@ -166,7 +166,8 @@ def classified_gesture_stream(cfg: DictConfig, reference: MappingConfig) -> tupl
                 if p.detector else None)
     seq = closed_loop.render_sequence(truth, None, p.image_size, cfg.seed)
     frames, summary = closed_loop.classify_sequence(seq, classifier, detector)
-    return frames, {"perception": "gestures classified", "network": str(p.classifier), "inference": str(execution),
+    return frames, {"perception": "gestures classified", "network": str(p.classifier),
+                    "inference": "onnx" if classifier.source.endswith(".onnx") else str(classifier.inference),
                     "boxes": detector.source if detector else "rendered masks", "errors": summary}
 
 

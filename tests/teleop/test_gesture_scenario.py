@@ -30,6 +30,8 @@ class _Constant:
     """A stand-in classifier: always the same class probabilities (what classify_sequence needs)."""
 
     classes = PAPER_B_GESTURES
+    source = "stub.ckpt"
+    inference = "fp32"
 
     def __init__(self, label: str):
         self.p = np.full(len(self.classes), 0.1 / (len(self.classes) - 1))
@@ -70,7 +72,7 @@ def test_scripted_gesture_scenario_scores_every_segment(tmp_path):
 def test_wrong_gestures_show_in_the_posture_error(tmp_path, monkeypatch):
     """A classifier stuck on "5" (relax): only the "5" segment is right, and every other segment's
     commanded posture is off by the distance between relax and its own posture."""
-    monkeypatch.setattr("handkit.cli.teleop.load_classifier", lambda path: _Constant("5"))
+    monkeypatch.setattr("handkit.cli.teleop.load_classifier", lambda path, *settings: _Constant("5"))
     cfg = compose_config("teleop", ["scenario=gestures", "mapping.mode=semantic", "scenario.segment_s=0.8",
                                     "pilot=closed_loop", "pilot.classifier=stub.ckpt", "pilot.image_size=96"],
                          output_dir=tmp_path / "run")

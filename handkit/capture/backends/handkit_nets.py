@@ -43,10 +43,11 @@ class HandkitNets:
                  max_hands: int = 2, precision: str = "fp32", channels_last: bool = False,
                  bone_mm: float | None = None):
         execution = inference_path(precision, channels_last, "backends.handkit")
-        precision, channels_last = execution.precision, execution.channels_last
-        self.detector = load_detector(detector, score_threshold, max(10, max_hands), precision, channels_last)
-        self.pose = None if pose is None else load_estimator(pose, precision, channels_last=channels_last)
-        self.classifier = (None if classifier is None
+        self.detector = load_detector(detector, score_threshold, max(10, max_hands), execution.precision,
+                                      execution.channels_last)
+        self.pose = None if pose is None else load_estimator(pose, execution.precision,
+                                                             channels_last=execution.channels_last)
+        self.classifier = (None if classifier is None  # its own choice for auto (load_classifier)
                            else load_classifier(classifier, precision, channels_last, what="backend.classifier"))
         self.max_hands = max_hands
         self.bone_mm = bone_mm
