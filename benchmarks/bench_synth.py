@@ -14,6 +14,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse
+import json
 import sys
 import tempfile
 import time
@@ -24,11 +25,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
 
-from benchmarks.machine import machine_line  # noqa: E402
-from data_tools.preview import write_preview  # noqa: E402
+from benchmarks.machine import machine_line
+from data_tools.preview import write_preview
 from handkit.data.synth import generate_dataset, render_sample
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
+RESULTS = Path(__file__).resolve().parent / "results"  # machine-readable, read by benchmarks/perf_report.py
 
 
 def main() -> None:
@@ -88,6 +90,12 @@ def main() -> None:
     ]
     (REPORTS / "synth_speed.md").write_text("\n".join(lines))
     print(f"wrote {REPORTS / 'synth_speed.md'}")
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "synth.json").write_text(json.dumps({
+        "command": f"python benchmarks/bench_synth.py --n {args.n} --size {args.size}", "size": args.size,
+        "goal_fps": 100.0, "machine": machine_line(),
+        "kinds": {k: {"write_wall": a, "write_cpu": b, "render_wall": c, "render_cpu": d} for k, a, b, c, d in rows},
+    }, indent=1))
 
 
 if __name__ == "__main__":

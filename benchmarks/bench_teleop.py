@@ -56,17 +56,21 @@ def frame_times_ms(robot_name: str, repeats: int) -> np.ndarray:
     return np.asarray(out) * 1000.0
 
 
-def sim_speed(scenario: str, robot_name: str = "baxter_inspire") -> tuple[float, float]:
-    """(simulated s, wall s) of one scripted run of ``scenario`` through mapping, IK and physics."""
+def sim_speed(scenario: str, robot_name: str = "baxter_inspire", runs: int = 3) -> tuple[float, float]:
+    """(simulated s, median wall s over ``runs``) of a scripted run of ``scenario`` through mapping,
+    IK and physics."""
     task = TASKS.get(scenario)
     session = build_session(robot_name, scenario if task else None)
     if task:
         frames = keyframe_pilot(task.keyframes_for(session.robot, session.start), session.mapping)
     else:
         frames = move_pilot(scenario, session.mapping, duration_s=10.0)
-    t0 = time.perf_counter()
-    log = session.run(frames)
-    return float(log.t[-1]), time.perf_counter() - t0
+    walls = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        log = session.run(frames)
+        walls.append(time.perf_counter() - t0)
+    return float(log.t[-1]), float(np.median(walls))
 
 
 def main() -> None:
@@ -99,7 +103,7 @@ def main() -> None:
         "",
         (
             "Servo loop speed: scripted pilot -> mapping -> IK -> MuJoCo at dt 2 ms with logging every step "
-            "(`handkit.teleop.session.Session.run`), Baxter + 2 Inspire-like hands."
+            "(`handkit.teleop.session.Session.run`), Baxter + 2 Inspire-like hands; wall s = median of 3 runs."
         ),
         "",
         "| scenario | simulated s | wall s | x real time |",
