@@ -420,7 +420,7 @@ def accuracy_rows(checkpoints: list[tuple[str, Path, tuple[str, ...]]], folder: 
             test = json.loads((out / "metrics.json").read_text())["metrics"]["test"]
             scores[path] = {k: float(test[k]) for k in ACCURACY_METRICS[task]}
         run_cfg = yaml.safe_load((ckpt.parent.parent / "config.yaml").read_text())
-        label = str(run_cfg.get("experiment", "?"))
+        label = f"{ckpt.parents[1].name} ({run_cfg.get('experiment_name') or '?'})"
         body = run_cfg["model"].get("body_input_size")
         if body:
             label += f", body {body}² of {run_cfg['model']['input_size']}²"

@@ -62,7 +62,9 @@ def models_section(models: dict) -> list[str]:
             f"{r['flops']['ours'] / 1e9:.1f} / {r['flops']['ref'] / 1e9:.1f} | {r['path']} | "
             f"{1e3 * r['median_s']['ours']:.0f} | {1e3 * r['median_s']['ref']:.0f} | {r['ratio_per_flop']:.2f} | "
             f"{yes_no(r['ratio_per_flop'] >= RATIO_GOAL)} | {pct:.0f} |")
-    lines += ["", "References: " + "; ".join(dict.fromkeys(f"{r['model']}: {r['reference']}" for r in rows)) + ".", ""]
+    lines += ["", "References: " + "; ".join(dict.fromkeys(f"{r['model']}: {r['reference']}" for r in rows)) + ".",
+              "", ("CenterNet and HandDetNet run the same inference graph (HandDetNet's corner head is training-only), "
+                   "so the difference between their rows is the run-to-run spread of these timings on this machine."), ""]
     lines += ["Our fastest path against our eager fp32 (goal ≥ 3×):", "",
               "| network | eager fp32 ms | fastest path | ms | speed-up | ≥ 3× |", "| --- | ---: | --- | ---: | ---: | --- |"]
     for model in dict.fromkeys(r["model"] for r in rows):
@@ -97,6 +99,12 @@ def train_section(models: dict) -> list[str]:
     return lines
 
 
+def run_label(row: dict) -> str:
+    """The scored run: its folder (the checkpoint's run directory) and body input size if reduced."""
+    name = Path(row["checkpoint"]).parents[1].name
+    return name + (f", body {row['body_input_size']}²" if row.get("body_input_size") else "")
+
+
 def accuracy_section(models: dict) -> list[str]:
     rows = models.get("accuracy") or []
     lines = ["", "## Accuracy cost of each path on trained weights", ""]
@@ -117,15 +125,15 @@ def accuracy_section(models: dict) -> list[str]:
             change = scale * (vals["bf16"] - vals["eager fp32"]) if "bf16" in vals else None
             ok = "–" if change is None or mm else yes_no(abs(change) <= ACCURACY_GOAL_POINTS)
             unit = " mm" if mm else ""
-            lines.append(f"| {r['task']} | {r['experiment']} | {metric} | {' | '.join(cells)} | "
+            lines.append(f"| {r['task']} | {run_label(r)} | {metric} | {' | '.join(cells)} | "
                          f"{'–' if change is None else f'{change:+.2f}{unit}'} | {ok} |")
     half = next((r for r in rows if r.get("body_input_size")), None)
     full = next((r for r in rows if r["task"] == "detection" and not r.get("body_input_size")), None)
     if half and full:
         diffs = ", ".join(f"{m} {100 * (half['scores']['eager fp32'][m] - full['scores']['eager fp32'][m]):+.2f}"
                           for m in half["scores"]["eager fp32"])
-        lines += ["", (f"DuHandLocNet's body net on a half-size image ({half['experiment']}), trained the same way, "
-                       f"against the full-size body ({full['experiment']}), eager fp32, points: {diffs}. "
+        lines += ["", (f"DuHandLocNet's body net on a half-size image ({run_label(half)}), trained the same way, "
+                       f"against the full-size body ({run_label(full)}), eager fp32, points: {diffs}. "
                        "One training run each: the spread between seeds is not measured here.")]
     return lines
 
