@@ -12,6 +12,7 @@ defaults:
   - _self_
 
 ckpt_path: ???           # the checkpoint to evaluate (not with backend=...)
+experiment_name: ${handkit_eval_name:${oc.select:ckpt_path,null},${oc.select:backend,null}}  # the run folder's name
 split: test
 seed: 0
 inference:               # the network's execution path in the test loop (handkit.inference), recorded in metrics.json

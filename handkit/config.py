@@ -12,6 +12,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, OmegaConf
 
+
 def find_conf_dir() -> Path:
     """The config tree: ``$HANDKIT_CONF`` when set; else the copy an installed wheel carries
     (``handkit/conf``, package data); else the source checkout's top-level ``conf/`` (an editable
@@ -54,6 +55,19 @@ def gesture_num_classes(classes: str) -> int:
     return len(class_set(classes).labels)
 
 
+def eval_run_name(ckpt_path: str | None, backend: str | None) -> str:
+    """``handkit-eval``'s run-folder suffix: ``<run folder>_<checkpoint stem>`` of the checkpoint it
+    scores (``runs/train/2026-01-01_pose3d_full/checkpoints/last.ckpt`` ->
+    ``2026-01-01_pose3d_full_last``), ``backend_<name>`` for a backend, ``eval`` without either."""
+    if backend:
+        return f"backend_{backend}"
+    if not ckpt_path:
+        return "eval"
+    path = Path(str(ckpt_path))
+    run = path.parent.parent.name if path.parent.name == "checkpoints" else path.parent.name
+    return f"{run}_{path.stem}" if run else path.stem
+
+
 def register_resolvers() -> None:
     """Register the ``${handkit_*:}`` resolvers the YAML files use (idempotent)."""
     if not OmegaConf.has_resolver("handkit_cpu_precision"):
@@ -62,6 +76,8 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("handkit_conf_dir", lambda: CONF_DIR)
     if not OmegaConf.has_resolver("handkit_num_classes"):
         OmegaConf.register_new_resolver("handkit_num_classes", detection_num_classes)
+    if not OmegaConf.has_resolver("handkit_eval_name"):  # eval.yaml's run folder: what it scores
+        OmegaConf.register_new_resolver("handkit_eval_name", eval_run_name)
     if not OmegaConf.has_resolver("handkit_gesture_classes"):
         OmegaConf.register_new_resolver("handkit_gesture_classes", gesture_num_classes)
 

@@ -88,3 +88,20 @@ def test_overridden_protocol_keys_are_part_of_the_name(tmp_path, pose_ckpt):
     assert changed["protocol"]["alignment"] == "procrustes"
     run_own = evaluate(compose_config("eval", [f"ckpt_path={pose_ckpt}", "protocol.alignment=procrustes"], tmp_path / "own"))
     assert run_own["protocol"]["name"] == "handkit_root_scale [alignment=procrustes]"
+
+
+# ------------------------------------------------------------------ the run folder and a missing checkpoint
+def test_eval_runs_are_named_after_what_they_score_and_need_a_checkpoint(tmp_path):
+    from omegaconf import OmegaConf
+
+    from handkit.config import compose_config as library_compose
+    from handkit.config import eval_run_name
+
+    assert eval_run_name("runs/train/2026-01-01_pose3d_full/checkpoints/last.ckpt", None) == \
+        "2026-01-01_pose3d_full_last"
+    assert eval_run_name(None, "mediapipe") == "backend_mediapipe" and eval_run_name(None, None) == "eval"
+    cfg = library_compose("eval", ["ckpt_path=runs/train/r1/checkpoints/epoch003.ckpt"])
+    assert OmegaConf.select(cfg, "experiment_name") == "r1_epoch003"
+    with pytest.raises(ValueError, match=r"handkit-eval needs ckpt_path=<runs/\.\.\./checkpoints/last\.ckpt>"):
+        evaluate(compose_config("eval", [], tmp_path / "eval"))
+    assert not (tmp_path / "eval").exists()  # refused before the run folder is claimed

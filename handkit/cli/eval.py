@@ -106,6 +106,9 @@ def _renamed(stages: dict[str, Any], old: str, new: str) -> dict[str, Any]:
 def evaluate(cfg: DictConfig) -> dict:
     if cfg.get("backend") is not None:
         return evaluate_backend_run(cfg)
+    if OmegaConf.is_missing(cfg, "ckpt_path") or cfg.get("ckpt_path") is None:
+        raise ValueError("handkit-eval needs ckpt_path=<runs/.../checkpoints/last.ckpt> (a training checkpoint), "
+                         "or backend=mediapipe|handkit data=... to score a capture backend")
     ckpt = Path(cfg.ckpt_path)
     if not ckpt.is_file():
         raise FileNotFoundError(f"{ckpt}: checkpoint not found")
