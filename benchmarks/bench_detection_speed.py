@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 import torch
-from torch.utils.flop_counter import FlopCounterMode
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
 
 from benchmarks.machine import machine_line
+from benchmarks.timing import count_flops, matmul_runners, ort_session_options, time_interleaved
 from handkit.checkpoints import model_from_config
 from handkit.config import cpu_has_native_bf16
 from handkit.export import DetectorWithDecoding, export_onnx
@@ -49,35 +49,11 @@ SIZES = {"cpu preset 128": "cpu", "paper 512": "paper"}
 TOP_K = 100
 
 
-def matmul_runners(n: int) -> list[tuple[str, Callable[[], object], int]]:
-    """(path, call, FLOPs) of an (n x n) @ (n x n) matmul (2 n^3 FLOPs) in fp32 and, where the CPU
-    has native bf16, in bf16: the practical peak the detector paths are compared with."""
-    dtypes = {"fp32": torch.float32, **({"bf16": torch.bfloat16} if cpu_has_native_bf16() else {})}
-    runners = []
-    for key, dtype in dtypes.items():
-        a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
-        runners.append((f"matmul {key} {n}x{n} (peak)", lambda a=a, b=b: torch.mm(a, b), 2 * n**3))
-    return runners
-
-
-def count_flops(wrapper: torch.nn.Module, images: torch.Tensor) -> int:
-    """FLOPs (2 per multiply-add) of one forward, decoding included (counted ops only)."""
-    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
-        wrapper(images)
-    return counter.get_total_flops()
-
-
 def onnx_session(wrapper: DetectorWithDecoding, size: int, folder: Path,
                  threads: int) -> ort.InferenceSession:
     """ONNX Runtime session (CPU EP, all graph optimisations, ``threads`` intra-op) of the export."""
     path = export_onnx(wrapper.detector, folder / "model.onnx", size, TOP_K)
-    options = ort.SessionOptions()
-    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    options.intra_op_num_threads = threads
-    options.inter_op_num_threads = 1
-    spinning = os.environ["OMP_WAIT_POLICY"].upper() == "ACTIVE"
-    options.add_session_config_entry("session.intra_op.allow_spinning", "1" if spinning else "0")
-    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    return ort.InferenceSession(str(path), ort_session_options(threads), providers=["CPUExecutionProvider"])
 
 
 def path_runners(wrapper: DetectorWithDecoding, size: int, threads: int, compile_ok: bool,
@@ -120,22 +96,6 @@ def path_runners(wrapper: DetectorWithDecoding, size: int, threads: int, compile
     return runners
 
 
-def time_interleaved(runners: list[Callable[[], object]], warmup: int, repeats: int) -> list[np.ndarray]:
-    """Seconds per frame of each runner: ``warmup`` untimed calls each, then ``repeats`` rounds
-    calling every runner once per round, so that all paths see the same background load."""
-    times: list[list[float]] = [[] for _ in runners]
-    with torch.inference_mode():
-        for fn in runners:
-            for _ in range(warmup):
-                fn()
-        for _ in range(repeats):
-            for fn, out in zip(runners, times):
-                start = time.perf_counter()
-                fn()
-                out.append(time.perf_counter() - start)
-    return [np.array(t) for t in times]
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=30, help="timed frames per path at the CPU preset size")
@@ -154,7 +114,8 @@ def main() -> None:
     REPORTS.mkdir(exist_ok=True)
     load_start = os.getloadavg()
     start = time.perf_counter()
-    matmuls = matmul_runners(args.matmul_n)
+    matmuls = [(f"matmul {key} {args.matmul_n}x{args.matmul_n} (peak)", fn, flops)
+               for key, fn, flops in matmul_runners(args.matmul_n)]
     rows = []  # (size label, detector, params or None, FLOPs, path, seconds or None, note)
     with tempfile.TemporaryDirectory() as tmp:
         for label in args.sizes:

@@ -33,6 +33,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
 
 from benchmarks.machine import machine_line
+from benchmarks.timing import ort_session_options, time_interleaved
 from handkit.capture.classifier import GestureClassifier
 from handkit.checkpoints import model_from_config
 from handkit.config import cpu_has_native_bf16
@@ -47,13 +48,7 @@ SIZES = {"cpu preset": "cpu", "paper": "paper"}
 def session(model: torch.nn.Module, folder: Path, threads: int) -> ort.InferenceSession:
     path = export_classifier_onnx(model, folder / f"{'_'.join(model.streams)}.onnx",
                                   class_set("synth_presets").labels, 5.0, 200.0, force=True)
-    options = ort.SessionOptions()
-    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    options.intra_op_num_threads = threads
-    options.inter_op_num_threads = 1
-    spinning = os.environ["OMP_WAIT_POLICY"].upper() == "ACTIVE"
-    options.add_session_config_entry("session.intra_op.allow_spinning", "1" if spinning else "0")
-    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    return ort.InferenceSession(str(path), ort_session_options(threads), providers=["CPUExecutionProvider"])
 
 
 def runners(model: torch.nn.Module, folder: Path, threads: int) -> list[tuple[str, Callable[[], object] | None]]:
@@ -73,20 +68,6 @@ def runners(model: torch.nn.Module, folder: Path, threads: int) -> list[tuple[st
     return [("eager fp32", lambda: model(x)), ("eager channels_last", lambda: cl(x_cl)),
             ("bf16 autocast, channels_last", bf16 if cpu_has_native_bf16() else None),
             ("ONNX Runtime", lambda: sess.run(["log_prob"], feed))]
-
-
-def time_interleaved(calls: list[Callable[[], object]], warmup: int, repeats: int) -> list[np.ndarray]:
-    times: list[list[float]] = [[] for _ in calls]
-    with torch.inference_mode():
-        for fn in calls:
-            for _ in range(warmup):
-                fn()
-        for _ in range(repeats):
-            for fn, out in zip(calls, times):
-                start = time.perf_counter()
-                fn()
-                out.append(time.perf_counter() - start)
-    return [np.array(t) for t in times]
 
 
 def frame_step(model: torch.nn.Module, sess_path: Path | None) -> Callable[[], object]:

@@ -55,6 +55,7 @@ from torch.utils.flop_counter import FlopCounterMode
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
 
 from benchmarks.machine import machine_line
+from benchmarks.timing import count_flops, matmul_runners, ort_session_options, time_interleaved
 from handkit.checkpoints import model_from_config
 from handkit.config import cpu_has_native_bf16
 from handkit.inference import InferencePath
@@ -226,12 +227,6 @@ class Flat(nn.Module):
         return flat_outputs(self.net(dict(zip(self.keys, x)) if self.keys else x[0]))
 
 
-def count_flops(net: nn.Module, x) -> int:
-    with torch.inference_mode(), FlopCounterMode(display=False) as counter:
-        net(x)
-    return counter.get_total_flops()
-
-
 def onnx_runner(net: nn.Module, x, folder: Path, threads: int) -> Callable[[], object]:
     keys = tuple(x) if isinstance(x, dict) else None
     args = tuple(x.values()) if keys else (x,)
@@ -241,13 +236,7 @@ def onnx_runner(net: nn.Module, x, folder: Path, threads: int) -> Callable[[], o
         warnings.simplefilter("ignore")
         torch.onnx.export(Flat(net, keys).eval(), args, str(path), input_names=names, opset_version=17,
                           dynamo=False)
-    options = ort.SessionOptions()
-    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    options.intra_op_num_threads = threads
-    options.inter_op_num_threads = 1
-    options.add_session_config_entry("session.intra_op.allow_spinning",
-                                     "1" if os.environ["OMP_WAIT_POLICY"].upper() == "ACTIVE" else "0")
-    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    session = ort.InferenceSession(str(path), ort_session_options(threads), providers=["CPUExecutionProvider"])
     feed = dict(zip(names, (a.numpy() for a in args)))
     return lambda: session.run(None, feed)
 
@@ -273,31 +262,6 @@ def top_ops(fn: Callable[[], object], n: int = 6, calls: int = 2) -> dict[str, f
     return {e.key: e.self_cpu_time_total / 1e3 / calls for e in ops}
 
 
-def time_interleaved(calls: list[Callable[[], object]], warmup: int, repeats: int) -> list[np.ndarray]:
-    """Seconds per call of each callable: ``warmup`` untimed calls each, then ``repeats`` rounds
-    calling each once, so that all share the background load."""
-    times: list[list[float]] = [[] for _ in calls]
-    with torch.inference_mode():
-        for fn in calls:
-            for _ in range(warmup):
-                fn()
-        for _ in range(repeats):
-            for fn, out in zip(calls, times):
-                start = time.perf_counter()
-                fn()
-                out.append(time.perf_counter() - start)
-    return [np.array(t) for t in times]
-
-
-def matmul_calls() -> list[tuple[str, Callable[[], object], int]]:
-    dtypes = {"fp32": torch.float32, **({"bf16": torch.bfloat16} if cpu_has_native_bf16() else {})}
-    out = []
-    for key, dtype in dtypes.items():
-        a, b = torch.randn(MATMUL_N, MATMUL_N).to(dtype), torch.randn(MATMUL_N, MATMUL_N).to(dtype)
-        out.append((key, lambda a=a, b=b: torch.mm(a, b), 2 * MATMUL_N**3))
-    return out
-
-
 def inference_rows(pair: dict, paths: list[str], warmup: int, repeats: int, threads: int, folder: Path) -> list[dict]:
     import copy
 
@@ -306,7 +270,7 @@ def inference_rows(pair: dict, paths: list[str], warmup: int, repeats: int, thre
     params = {"ours": sum(p.numel() for n, p in ours.named_parameters() if not n.startswith("corner_head")),
               "ref": sum(p.numel() for p in ref.parameters())}
     rows = []
-    matmuls = matmul_calls()
+    matmuls = matmul_runners(MATMUL_N)
     for path in paths:
         calls = [path_runner(copy.deepcopy(ours), x, path, folder, threads),
                  path_runner(copy.deepcopy(ref), x, path, folder, threads)]
@@ -369,19 +333,11 @@ def pose_train_step_rows(batch: int, warmup: int, repeats: int) -> list[dict]:
     flops = {"ours": train_flops(ours, ours_loss), "ref": train_flops(ref, ref_loss)}
     rows = []
     for label, bf16 in [("train fp32", False)] + ([("train bf16 autocast", True)] if cpu_has_native_bf16() else []):
-        calls = [step_fn(ours, ours_loss, bf16), step_fn(ref, ref_loss, bf16)]
-        times: list[list[float]] = [[], []]
-        for fn in calls:
-            for _ in range(warmup):
-                fn()
-        for _ in range(repeats):
-            for fn, out in zip(calls, times):
-                start = time.perf_counter()
-                fn()
-                out.append(time.perf_counter() - start)
+        times = time_interleaved([step_fn(ours, ours_loss, bf16), step_fn(ref, ref_loss, bf16)], warmup, repeats,
+                                 inference=False)
         med = {"ours": float(np.median(times[0])), "ref": float(np.median(times[1]))}
         row = {"model": "3DHandPoseNet", "size": size, "batch": batch, "reference": "2-stack hourglass, heatmap MSE",
-               "path": label, "flops": flops, "median_s": med, "times_s": {"ours": times[0], "ref": times[1]},
+               "path": label, "flops": flops, "median_s": med, "times_s": {"ours": times[0].tolist(), "ref": times[1].tolist()},
                "ratio_per_flop": (flops["ours"] / med["ours"]) / (flops["ref"] / med["ref"])}
         rows.append(row)
         print(f"3DHandPoseNet {label} batch {batch}: ours {med['ours']:.2f} s, reference {med['ref']:.2f} s, "
