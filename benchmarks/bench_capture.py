@@ -80,13 +80,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, f
 from benchmarks.machine import machine_line
 from handkit.capture.backends.handkit_nets import HandkitNets
 from handkit.capture.backends.mediapipe_hands import INSTALL_HINT, MediaPipeHands, mediapipe_available
+from handkit.capture.estimators import OnnxPoseNetwork
 from handkit.capture.filters import HandFilter
 from handkit.capture.pipeline import CapturePipeline
 from handkit.capture.tracking import HandTracker
 from handkit.capture.types import Frame, HandDetection
 from handkit.checkpoints import model_from_config
 from handkit.config import CONF_DIR, compose_config, cpu_has_native_bf16
-from handkit.export import PoseOutputs, export_onnx, export_pose_onnx
+from handkit.export import export_onnx, export_pose_onnx
 from handkit.outputs import atomic_output_file
 from handkit.skeleton import WRIST
 from handkit.teleop.closed_loop import RenderedSequence, render_sequence
@@ -201,19 +202,6 @@ def ort_options(threads: int) -> ort.SessionOptions:
     return options
 
 
-class OrtPoseNetwork:
-    """An ONNX Runtime session standing in for ``PoseEstimator.network`` (same output dict)."""
-
-    def __init__(self, path: Path, threads: int):
-        self.session = ort.InferenceSession(str(path), ort_options(threads), providers=["CPUExecutionProvider"])
-        self.input = self.session.get_inputs()[0].name
-
-    def __call__(self, images: torch.Tensor) -> dict:
-        out = dict(zip(PoseOutputs.output_names, self.session.run(list(PoseOutputs.output_names),
-                                                                  {self.input: images.numpy()})))
-        return {"heatmaps": [torch.from_numpy(out["heatmaps"])], "kp3d_norm": torch.from_numpy(out["kp3d_norm"])}
-
-
 def pose_onnx(net: nn.Module, size: int, folder: Path) -> tuple[Path, list[str]]:
     """The pose net through :func:`handkit.export.export_pose_onnx` (dynamic batch) and its parity
     with torch fp32 on random crops; (the ONNX file, notes)."""
@@ -223,9 +211,9 @@ def pose_onnx(net: nn.Module, size: int, folder: Path) -> tuple[Path, list[str]]
     images = torch.randn(HANDS, 3, size, size, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         ref = net.eval()(images)
-    got = OrtPoseNetwork(path, 1)(images)
-    diffs = [float((got[k][0] if k == "heatmaps" else got[k]).sub(ref[k][-1] if k == "heatmaps" else ref[k]).abs().max())
-             for k in ("heatmaps", "kp3d_norm")]
+    got = OnnxPoseNetwork(path, ort_options(1))(images)
+    diffs = [float((got["heatmaps"][-1] - ref["heatmaps"][-1]).abs().max()),
+             float((got["kp3d_norm"] - ref["kp3d_norm"]).abs().max())]
     notes.append(f"ONNX Runtime vs torch fp32 on random crops: max |diff| heatmaps {diffs[0]:.1e}, "
                  f"normalised joints {diffs[1]:.1e}")
     return path, notes
@@ -366,7 +354,7 @@ def handkit_blocks(args, settings: dict, seq: RenderedSequence, tmp: Path, rows:
                 nets = HandkitNets(str(det_onnx if spec.onnx else det_ckpt), str(pose_ckpt), max_hands=HANDS,
                                    precision=spec.precision, channels_last=spec.channels_last)
                 if spec.onnx:
-                    nets.pose.network = OrtPoseNetwork(pose_onnx_path, args.threads)
+                    nets.pose.network = OnnxPoseNetwork(pose_onnx_path, ort_options(args.threads))
                 if spec.precision == "bf16" and not native:
                     note = "bf16 emulated (no native bf16 on this CPU)"
                 chains.append(Chain(label, StagedHandkit(nets, seq), seq, settings, note))

@@ -238,12 +238,12 @@ def untrained_estimator(seed: int = 0, crop_enlarge: float = 1.2) -> PoseEstimat
 class OnnxPoseNetwork:
     """An ONNX Runtime session of a ``handkit-export`` 3DHandPoseNet graph, called like the torch
     network: ``(images (B, 3, S, S) float32 tensor)`` -> ``{"heatmaps": [(B, 21, S/4, S/4)],
-    "kp3d_norm": (B, 21, 3)}``."""
+    "kp3d_norm": (B, 21, 3)}``. ``options``: ONNX Runtime session options (default: its own)."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, options=None):
         import onnxruntime as ort
 
-        self.session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         self.input = self.session.get_inputs()[0].name
 
     def __call__(self, images: torch.Tensor) -> dict:
