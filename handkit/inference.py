@@ -110,10 +110,10 @@ def fold_batchnorm(net: nn.Module) -> int:
     in place: the conv gets ``w * g / sqrt(var + eps)`` and the matching bias, the BN becomes an
     Identity. Pairs are found in sequential containers (``nn.Sequential``, timm's feature nets)
     and in the timm DLA / ResNet blocks whose forward is conv -> bn. Returns the number folded."""
-    pairs = _attribute_pairs()
+    pairs, ordered = _attribute_pairs(), _ordered_containers()
     folded = 0
     for module in list(net.modules()):
-        if isinstance(module, _ordered_containers()):
+        if isinstance(module, ordered):
             names = list(module._modules)
             for a, b in itertools.pairwise(names):
                 fused = _fold_pair(module._modules[a], module._modules[b])
