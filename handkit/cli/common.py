@@ -28,6 +28,31 @@ def run_record(cfg: DictConfig, datamodule: L.LightningDataModule, task: L.Light
         "curves": getattr(task, "curves", {}),
         "speed": getattr(task, "speed", {}),
         "summary": summary,
+        "reproducibility": reproducibility(cfg),
+    }
+
+
+def reproducibility(cfg: DictConfig) -> dict[str, Any]:
+    """What decides whether a rerun gives the same numbers: the seed, the trainer's deterministic mode
+    and precision, the data-loading workers, the CPU threads and the library versions. On the CPU in
+    fp32 a rerun with the same seed, threads and versions reproduces ``metrics.json`` exactly (README,
+    "Reproducible runs"); bf16 / GPU kernels need ``trainer.deterministic=true``."""
+    import platform
+
+    import albumentations
+    import numpy
+    import timm
+
+    return {
+        "seed": cfg.get("seed"),
+        "deterministic": cfg.trainer.get("deterministic", False),
+        "precision": str(cfg.trainer.get("precision")),
+        "accelerator": str(cfg.trainer.get("accelerator")),
+        "num_workers": cfg.get("data", {}).get("num_workers"),
+        "torch_threads": torch.get_num_threads(),
+        "versions": {"python": platform.python_version(), "torch": torch.__version__, "lightning": L.__version__,
+                     "numpy": numpy.__version__, "albumentations": albumentations.__version__,
+                     "timm": timm.__version__},
     }
 
 

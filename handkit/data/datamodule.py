@@ -22,6 +22,7 @@ from torch.utils.data import DataLoader, Dataset
 from handkit.alignment import normalize_root_relative
 from handkit.checks import check_number
 from handkit.data.schema import HandDataset, column_array, read_dataset
+from handkit.data.seeding import AugmentRNG
 from handkit.data.transforms import (
     AugmentConfig,
     apply_pipeline,
@@ -122,6 +123,7 @@ class Pose3DDataset(Dataset):
         self.scale_bone = scale_bone
         self.canonical_side = canonical_side
         self.pipeline = build_pipeline(augment)
+        self.rng = AugmentRNG(self.pipeline)
         self.cache: dict[int, tuple[np.ndarray, np.ndarray]] | None = {} if cache_images else None
 
     def __len__(self) -> int:
@@ -144,6 +146,7 @@ class Pose3DDataset(Dataset):
             crop, kp = mirror_crop(crop, kp)
             kp3d[:, 0] *= -1.0
             side = self.canonical_side
+        self.rng.generator()  # seeds the pipeline in this process
         out, flipped = apply_pipeline(self.pipeline, crop, kp)
         if flipped:
             kp3d[:, 0] *= -1.0

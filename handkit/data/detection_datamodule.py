@@ -40,6 +40,7 @@ from handkit.data.datamodule import SplitDataModule, load_rgb
 from handkit.data.depth import load_depth_mm
 from handkit.data.fusion import RGBDFusion
 from handkit.data.schema import HandDataset, column_array
+from handkit.data.seeding import AugmentRNG
 from handkit.data.transforms import (
     AugmentConfig,
     build_photometric_pipeline,
@@ -150,6 +151,7 @@ class DetectionDataset(Dataset):
         self.max_hands = max_hands
         self.augment = augment
         self.photometric = build_photometric_pipeline(augment) if augment is not None else None
+        self.rng = AugmentRNG(self.photometric)
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -198,6 +200,7 @@ class DetectionDataset(Dataset):
         affine, flipped = self._affine(rgb.shape[1], rgb.shape[0])
         image, depth = warp_rgbd(rgb, depth, affine, size)
         if self.photometric is not None:
+            self.rng.generator()  # seeds the pipeline in this process
             image = self.photometric(image=image)["image"]
         image = self.fusion(image, depth)
 

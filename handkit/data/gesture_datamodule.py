@@ -29,6 +29,7 @@ from handkit.checks import check_number
 from handkit.data.datamodule import SplitDataModule, load_rgb
 from handkit.data.depth import load_depth_mm
 from handkit.data.schema import HandDataset, column_array
+from handkit.data.seeding import AugmentRNG
 from handkit.data.transforms import AugmentConfig, build_photometric_pipeline, to_tensor_image
 from handkit.hand.gestures import ClassSet, class_set
 
@@ -108,6 +109,7 @@ class GestureDataset(Dataset):
         self.input_size, self.margin_px, self.gate_mm = input_size, margin_px, gate_mm
         self.augment = augment
         self.photometric = build_photometric_pipeline(augment) if augment is not None else None
+        self.rng = AugmentRNG(self.photometric)
         self.cache: dict[int, tuple[np.ndarray, np.ndarray | None]] | None = {} if cache_images else None
 
     def _items(self, split_of: list[str], split: str) -> tuple[list[tuple[int, np.ndarray, str]], Counter]:
@@ -156,11 +158,10 @@ class GestureDataset(Dataset):
             self.cache[row] = (rgb, depth)
         return rgb, depth
 
-    def _jitter(self, box: np.ndarray) -> np.ndarray:
+    def _jitter(self, box: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         a = self.augment
         if a is None or (a.scale <= 0 and a.shift <= 0):
             return box
-        rng = np.random.default_rng()
         c, half = (box[:2] + box[2:]) / 2, (box[2:] - box[:2]) / 2
         half = half * rng.uniform(1 - a.scale, 1 + a.scale)
         c = c + rng.uniform(-a.shift, a.shift, 2) * 2 * half
@@ -170,12 +171,13 @@ class GestureDataset(Dataset):
         row = int(self.rows[i])
         rgb, depth = self._images(row)
         h, w = rgb.shape[:2]
-        box = self._jitter(self.boxes[i])
+        rng = self.rng.generator()  # also seeds the photometric pipeline in this process
+        box = self._jitter(self.boxes[i], rng)
         box = np.clip(box, 0, [w, h, w, h]) if (box[2] > 0 and box[3] > 0 and box[0] < w and box[1] < h) else self.boxes[i]
         crop = gesture_crop(rgb, depth, box, self.input_size, self.margin_px, self.gate_mm)
         rgb_crop, d = crop.rgb, depth_input(crop, self.gate_mm)
         if self.augment is not None:
-            if self.augment.hflip > 0 and np.random.random() < self.augment.hflip:
+            if self.augment.hflip > 0 and rng.random() < self.augment.hflip:
                 rgb_crop, d = np.ascontiguousarray(rgb_crop[:, ::-1]), np.ascontiguousarray(d[:, :, ::-1])
             rgb_crop = self.photometric(image=rgb_crop)["image"]
         return {"rgb": to_tensor_image(rgb_crop), "depth": d, "has_depth": depth is not None,
