@@ -4,6 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.handkit-installed
 DEMO_RUNS ?= runs/demo_pose3d
+SEEDS ?= 0             # make demo SEEDS=0,1,2: every variant once per seed, reported as mean ± std
 PYTEST_ARGS ?=
 
 DET_RUNS ?= runs/demo_detection
@@ -27,7 +28,7 @@ $(STAMP): pyproject.toml
 demo: install
 	$(BIN)/handkit-data synth --out data/synth_crops_128_n3000_s0_tilt40 --n 3000 --seed 0 --kind crops --size 128 --max-tilt 40
 	rm -rf $(DEMO_RUNS)
-	$(BIN)/handkit-train -m experiment=pose3d_baseline,pose3d_cascade,pose3d_bone,pose3d_full preset=cpu \
+	$(BIN)/handkit-train -m experiment=pose3d_baseline,pose3d_cascade,pose3d_bone,pose3d_full preset=cpu seed=$(SEEDS) \
 		hydra.sweep.dir=$(DEMO_RUNS)
 	$(BIN)/handkit-report ablation $(DEMO_RUNS) --out reports/
 
