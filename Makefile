@@ -4,7 +4,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.handkit-installed
 DEMO_RUNS ?= runs/demo_pose3d
-SEEDS ?= 0             # make demo SEEDS=0,1,2: every variant once per seed, reported as mean ± std
+# make demo SEEDS=0,1,2: every variant once per seed, reported as mean ± std over the seeds
+SEEDS ?= 0
 PYTEST_ARGS ?=
 
 DET_RUNS ?= runs/demo_detection
