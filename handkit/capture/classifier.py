@@ -7,7 +7,6 @@ Units: px, mm."""
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,11 @@ from handkit.data.transforms import to_tensor_image
 from handkit.hand.gestures import class_set
 from handkit.inference import InferencePath, inference_path
 from handkit.models.handclasnet import STREAM_CHANNELS, HandClasNet
+from handkit.onnx_metadata import GESTURE_DEPTH_INPUT, imagenet_input, onnx_session, read_metadata
+
+#: What handkit's crop step feeds each stream (:meth:`GestureClassifier.inputs`), which an ONNX
+#: graph's metadata must agree with.
+STREAM_INPUTS = {"rgb": imagenet_input(), "depth": GESTURE_DEPTH_INPUT}
 
 
 def classifier_settings(data: Mapping[str, Any], num_classes: int, where: str) -> dict[str, Any]:
@@ -126,19 +130,21 @@ def _croppable(box: np.ndarray, margin_px: float, width: int, height: int) -> bo
 
 
 def load_classifier(path: str | Path, precision: str = "fp32", channels_last: bool = False,
-                    what: str = "classifier") -> GestureClassifier:
+                    what: str = "classifier", expect: Mapping[str, Any] | None = None) -> GestureClassifier:
     """A :class:`GestureClassifier` from a gesture training checkpoint (``.ckpt``: settings from the
     run's ``config.yaml``, torch on the :func:`~handkit.inference.inference_path` of ``precision`` /
     ``channels_last``) or its
-    ``handkit-export`` graph (``.onnx``: settings from its metadata, ONNX Runtime; precision and
-    channels_last do not apply). ``what`` names the setting in errors. ``auto`` is fp32 here: the
+    ``handkit-export`` graph (``.onnx``: streams, classes and crop settings from its handkit
+    metadata, :func:`~handkit.onnx_metadata.read_metadata`, which ``expect``, settings the caller
+    fixes, must agree with; ONNX Runtime; precision and channels_last do not apply). ``what``
+    names the setting in errors. ``auto`` is fp32 here: the
     EfficientNets' depthwise convolutions have no fast bf16 kernel, and bf16 measured slower than
     fp32 (reports/perf.md); the fast path for this network is its ONNX graph."""
     path = Path(path)
     # checks the names now, not at the first frame
     execution = inference_path("fp32" if precision == "auto" else precision, channels_last, what)
     if path.suffix == ".onnx":
-        return _load_onnx(path, what)
+        return _load_onnx(path, what, expect)
     net, run = load_run_network(path, what)
     if not isinstance(net, HandClasNet):
         raise TypeError(f"{what}: {path}: the run's model is {type(net).__name__}, not a HandClasNet gesture classifier")
@@ -147,30 +153,18 @@ def load_classifier(path: str | Path, precision: str = "fp32", channels_last: bo
                              source=str(path.resolve()), inference=execution, **settings)
 
 
-#: Metadata keys a classifier graph carries (:func:`handkit.export.export_classifier_onnx`).
-ONNX_METADATA = ("classes", "input_size", "margin_px", "gate_mm", "streams")
-
-
-def _load_onnx(path: Path, what: str) -> GestureClassifier:
-    import onnxruntime as ort
-
-    if not path.is_file():
-        raise FileNotFoundError(f"{what}: {path} not found")
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    meta = session.get_modelmeta().custom_metadata_map
-    missing = [k for k in ONNX_METADATA if k not in meta]
-    if missing:
-        raise ValueError(f"{what}: {path} has no {missing[0]!r} metadata: not a handkit-export gesture classifier "
-                         f"(its metadata keys: {sorted(meta)})")
-    streams = tuple(meta["streams"].split(","))
-    names = tuple(i.name for i in session.get_inputs())
-    if names != streams:
-        raise ValueError(f"{what}: {path}: graph inputs {names} do not match its 'streams' metadata {streams}")
-    classes = tuple(json.loads(meta["classes"]))
-    width = session.get_outputs()[0].shape[-1]
-    if session.get_outputs()[0].name != "log_prob" or width != len(classes):
-        raise ValueError(f"{what}: {path}: first output must be log_prob (B, {len(classes)}) for its {len(classes)} "
-                         f"'classes', got {session.get_outputs()[0].name} of width {width}")
-    return GestureClassifier(session, classes, int(meta["input_size"].split("x")[0]), float(meta["margin_px"]),
-                             float(meta["gate_mm"]), streams, str(path.resolve()))
-
+def _load_onnx(path: Path, what: str, expect: Mapping[str, Any] | None) -> GestureClassifier:
+    session = onnx_session(path, what)
+    meta = read_metadata(session, path, "gesture", what, expect)
+    streams = tuple(meta.inputs)
+    unknown = sorted(set(streams) - set(STREAM_INPUTS))
+    if unknown:
+        raise meta.error(f"inputs {unknown} are no classifier stream (streams: {sorted(STREAM_INPUTS)})")
+    for s in streams:
+        meta.check_input(s, STREAM_INPUTS[s])
+    classes = meta.names("classes")
+    if meta.outputs[0] != "log_prob" or session.get_outputs()[0].shape[-1] != len(classes):
+        raise meta.error(f"first output must be log_prob (B, {len(classes)}) for its {len(classes)} classes, got "
+                         f"{meta.outputs[0]} of shape {session.get_outputs()[0].shape}")
+    return GestureClassifier(session, classes, meta.square_size(), meta.number("margin_px"), meta.number("gate_mm"), streams,
+                             str(path.resolve()))

@@ -15,7 +15,9 @@ pixels back. Units: image / crop px (pixel centres at integers), mm.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -23,7 +25,7 @@ from torch import nn
 
 from handkit.checkpoints import load_run_network
 from handkit.codecs.heatmap import from_heatmap_coords
-from handkit.data.fusion import FUSION_SETTINGS, RGBDFusion, fusion_from_settings
+from handkit.data.fusion import RGBDFusion, fusion_from_settings
 from handkit.data.transforms import (
     crop_hand,
     letterbox_affine,
@@ -35,6 +37,7 @@ from handkit.data.transforms import (
 from handkit.hand.kinematics import forward_kinematics
 from handkit.inference import InferencePath, inference_path
 from handkit.models import create_model
+from handkit.onnx_metadata import DETECTOR_CLASSES, imagenet_input, onnx_session, read_metadata
 from handkit.skeleton import REFERENCE_BONES, WRIST
 
 #: Sizes of the untrained stand-in pose network (the CPU preset's 3DHandPoseNet).
@@ -93,35 +96,32 @@ class Detector:
 
 
 def load_detector(path: str | Path, score_threshold: float = 0.3, top_k: int = 10,
-                  precision: str = "fp32", channels_last: bool = False) -> Detector:
+                  precision: str = "fp32", channels_last: bool = False,
+                  expect: Mapping[str, Any] | None = None) -> Detector:
     """A :class:`Detector` from a detection training checkpoint (``.ckpt``, torch on the
     :func:`~handkit.inference.inference_path` of ``precision`` / ``channels_last``; the RGB-D fusion of its run's ``data`` config) or an
-    ``handkit-export`` ONNX file (``.onnx``, ONNX Runtime; its own top-k; the fusion of its
-    ``fusion`` / ``d_min`` / ``d_max`` / ``invalid_depth`` metadata, rgb for a graph without them)."""
+    ``handkit-export`` ONNX file (``.onnx``, ONNX Runtime; its own top-k; input size, classes and
+    fusion from its handkit metadata, :func:`~handkit.onnx_metadata.read_metadata`, which
+    ``expect``, settings the caller fixes, e.g. ``{"fusion": "fusion3"}``, must agree with)."""
     path = Path(path)
     if path.suffix == ".onnx":
-        import onnxruntime as ort
-
-        if not path.is_file():
-            raise FileNotFoundError(f"detector: {path} not found")
-        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-        meta = session.get_modelmeta().custom_metadata_map
-        names = [o.name for o in session.get_outputs()]
-        two_class = meta.get("num_classes") == "2"
-        size = int(meta["input_size"].split("x")[0])
-        where = f"detector: {path} (ONNX metadata)"
-        if "fusion" in meta:
-            missing = [k for k in FUSION_SETTINGS if k not in meta]
-            if missing:
-                raise ValueError(f"{where}: has 'fusion' but not {missing}; re-export it with handkit-export")
-        fusion = fusion_from_settings(meta, where, prefix="")
+        what = "detector"
+        session = onnx_session(path, what)
+        meta = read_metadata(session, path, "detection", what, expect)
+        (name,) = meta.inputs
+        meta.check_input(name, imagenet_input())
+        classes = meta.names("classes")
+        if classes not in DETECTOR_CLASSES.values():
+            raise meta.error(f"metadata classes {list(classes)} are none of {list(DETECTOR_CLASSES.values())}")
+        fusion = fusion_from_settings(meta.values, f"{what}: {path} (ONNX metadata)", prefix="")
 
         def run_onnx(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            out = dict(zip(names, session.run(None, {session.get_inputs()[0].name: x})))
-            sides = out["sides"] if "sides" in out else out["classes"] if two_class else np.full_like(out["classes"], -1)
+            out = dict(zip(meta.outputs, session.run(None, {name: x})))
+            sides = (out["sides"] if "sides" in out else out["classes"] if classes == DETECTOR_CLASSES[2]
+                     else np.full_like(out["classes"], -1))
             return out["boxes"][0], out["scores"][0], sides[0]
 
-        return Detector(size, score_threshold, str(path.resolve()), run_onnx, fusion)
+        return Detector(meta.square_size(), score_threshold, str(path.resolve()), run_onnx, fusion)
     execution = inference_path(precision, channels_last, "detector")  # checked before loading
     net, run = load_run_network(path, "detector")
     fusion = fusion_from_settings(run.get("data"), f"detector: {path} (run config.yaml)")
@@ -241,9 +241,7 @@ class OnnxPoseNetwork:
     "kp3d_norm": (B, 21, 3)}``. ``options``: ONNX Runtime session options (default: its own)."""
 
     def __init__(self, path: Path, options=None):
-        import onnxruntime as ort
-
-        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        self.session = onnx_session(path, "pose graph", options)
         self.input = self.session.get_inputs()[0].name
 
     def __call__(self, images: torch.Tensor) -> dict:
@@ -251,38 +249,32 @@ class OnnxPoseNetwork:
         return {"heatmaps": [torch.from_numpy(heat)], "kp3d_norm": torch.from_numpy(kp3d)}
 
 
-#: Metadata a pose graph must carry to be cropped for (:func:`handkit.export.export_pose_onnx` with ``crop``).
-POSE_ONNX_METADATA = ("input_size", "heatmap_stride", "crop_enlarge", "scale_bone", "canonical_side")
-
-
-def _load_pose_onnx(path: Path, what: str) -> PoseEstimator:
+def _load_pose_onnx(path: Path, what: str, expect: Mapping[str, Any] | None) -> PoseEstimator:
     if not path.is_file():
         raise FileNotFoundError(f"{what}: {path} not found")
     net = OnnxPoseNetwork(path)
-    meta = net.session.get_modelmeta().custom_metadata_map
-    missing = [k for k in POSE_ONNX_METADATA if k not in meta]
-    if missing:
-        raise ValueError(f"{what}: {path} has no {missing} metadata: not a handkit-export 3DHandPoseNet graph "
-                         f"(re-export it with handkit-export ckpt_path=<the run's checkpoint>)")
-    if meta["scale_bone"] not in REFERENCE_BONES:
-        raise ValueError(f"{what}: {path}: metadata scale_bone {meta['scale_bone']!r} is not one of "
-                         f"{sorted(REFERENCE_BONES)}")
-    side = None if meta["canonical_side"] == "none" else meta["canonical_side"]
-    return PoseEstimator(net, int(meta["input_size"].split("x")[0]), int(meta["heatmap_stride"]),
-                         float(meta["crop_enlarge"]), meta["scale_bone"], side, trained=True,
-                         source=str(path.resolve()))
+    meta = read_metadata(net.session, path, "pose3d", what, expect)
+    meta.check_input(net.input, imagenet_input())
+    scale_bone, side = meta.values["scale_bone"], meta.values["canonical_side"]
+    if scale_bone not in REFERENCE_BONES:
+        raise meta.error(f"metadata scale_bone {scale_bone!r} is not one of {sorted(REFERENCE_BONES)}")
+    if side not in ("left", "right", "none"):
+        raise meta.error(f"metadata canonical_side {side!r} is not left, right or none")
+    return PoseEstimator(net, meta.square_size(), int(meta.number("heatmap_stride")), meta.number("crop_enlarge"), scale_bone,
+                         None if side == "none" else side, trained=True, source=str(path.resolve()))
 
 
 def load_estimator(ckpt_path: str | Path, precision: str = "fp32", what: str = "pose checkpoint",
-                   channels_last: bool = False) -> PoseEstimator:
+                   channels_last: bool = False, expect: Mapping[str, Any] | None = None) -> PoseEstimator:
     """The network of a :class:`~handkit.tasks.pose3d.Pose3DTask` checkpoint (:func:`load_run_network`;
     ``what`` names the setting in errors) with its run's crop settings (input size, crop
     enlargement, canonical side, scale bone), run on the
     :func:`~handkit.inference.inference_path` of ``precision`` / ``channels_last``; or its
-    ``handkit-export`` graph (``.onnx``: the settings from its metadata, ONNX Runtime; precision
-    and channels_last do not apply)."""
+    ``handkit-export`` graph (``.onnx``: the settings from its handkit metadata,
+    :func:`~handkit.onnx_metadata.read_metadata`, which ``expect``, settings the caller fixes,
+    must agree with; ONNX Runtime; precision and channels_last do not apply)."""
     if Path(ckpt_path).suffix == ".onnx":
-        return _load_pose_onnx(Path(ckpt_path), what)
+        return _load_pose_onnx(Path(ckpt_path), what, expect)
     execution = inference_path(precision, channels_last, what)
     net, run = load_run_network(ckpt_path, what)
     execution.prepare(net)

@@ -1,4 +1,4 @@
-"""``handkit-export``: write a detector (with its peak decoding), a 3DHandPoseNet or a gesture classifier as ONNX.
+"""``handkit-export``: write a detector, a 3DHandPoseNet or a HandClasNet as ONNX, its preprocessing as metadata.
 
     handkit-export ckpt_path=runs/train/<run>/checkpoints/last.ckpt            # -> last.onnx beside it
     handkit-export experiment=det_handdetnet preset=cpu --out handdetnet.onnx   # random weights
@@ -6,12 +6,15 @@
 The positional arguments are Hydra overrides of ``conf/train.yaml`` (composed with Hydra's compose
 API; the export options are flags). With ``ckpt_path=...`` the network is rebuilt from the run's
 saved ``config.yaml`` (in a folder above the checkpoint) and loaded with the checkpoint's
-``model.*`` weights. The model type picks the graph: a detector's has its max-pool peak decoding;
-a 3DHandPoseNet's outputs its normalised joints and last heatmaps, its metadata the run's
-``data.crop_enlarge``, ``data.scale_bone`` and ``data.canonical_side``; a HandClasNet
-classifier's has its product fusion, and its inputs are its streams (``rgb``, ``depth``) at the
-model's input size, its metadata the run's ``data.classes``, ``data.margin_px`` and
-``data.gate_mm``. The capture chain (``backends.handkit.*``) loads each of them.
+``model.*`` weights. The model type picks the graph: a detector's has its max-pool peak decoding,
+its metadata the class names and the run's RGB-D fusion (``data.fusion``, ``d_min``, ``d_max``,
+``invalid_depth``); a 3DHandPoseNet's outputs its normalised joints and last heatmaps, its
+metadata the run's ``data.crop_enlarge``, ``data.scale_bone`` and ``data.canonical_side``; a
+HandClasNet classifier's (two streams or one) has its product fusion, its inputs are its streams
+(``rgb``, ``depth``) at the model's input size, its metadata the run's ``data.classes``,
+``data.margin_px`` and ``data.gate_mm``. Every graph also records its input size, layout, channels
+and normalisation and what its outputs hold, versioned (:mod:`handkit.onnx_metadata`); the capture
+chain (``backends.handkit.*``) loads each of them with those settings.
 """
 
 from __future__ import annotations

@@ -7,7 +7,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import onnx
 import onnxruntime as ort
 import pytest
 import torch
@@ -24,9 +23,10 @@ from handkit.capture.types import Frame
 from handkit.cli.export import main as export_main
 from handkit.config import compose_config
 from handkit.data.synth import render_sample
-from handkit.export import ClassifierOutputs, export_classifier_onnx, export_onnx
+from handkit.export import CLASSIFIER_INPUTS, ClassifierOutputs, export_classifier_onnx, export_onnx
 from handkit.hand.gestures import class_set
 from handkit.models import create_model
+from handkit.onnx_metadata import read_metadata
 
 CLASSES = class_set("table2").labels  # 7 classes
 SIZE = 64
@@ -91,10 +91,9 @@ def test_onnx_runtime_matches_pytorch(tmp_path, streams):
         assert np.ptp(ref["log_prob"].numpy(), axis=1).min() > 1.0  # far from uniform: the comparison bites
         for name in names:
             assert np.allclose(got[name], ref[name].numpy(), atol=1e-4), name
-    meta = {p.key: p.value for p in onnx.load(path).metadata_props}
-    assert meta["classes"] == '["5", "C", "7", "F", "O", "R", "D"]' and meta["input_size"] == "64x64"
-    assert meta["streams"] == ",".join(streams) and meta["margin_px"] == "5.0" and meta["gate_mm"] == "200.0"
-    assert "ImageNet" in meta["normalisation"]
+    meta = read_metadata(sess, path, "gesture", "classifier", expect={"margin_px": 5.0, "gate_mm": 200.0})
+    assert meta.names("classes") == CLASSES == ("5", "C", "7", "F", "O", "R", "D") and meta.input_size == (SIZE, SIZE)
+    assert meta.inputs == {s: CLASSIFIER_INPUTS[s] for s in streams} and meta.outputs == tuple(names)
 
 
 def test_export_refuses_another_input_size_and_detector_options(tmp_path):

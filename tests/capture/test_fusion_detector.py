@@ -1,6 +1,7 @@
 """A detector trained on RGB-D early fusion is run on the input it was trained on: the fusion of its
 run config (or its ONNX metadata) is applied to each frame exactly as the detection DataModule
-does for evaluation, and a frame without depth is refused by name."""
+does for evaluation, and a frame without depth is refused by name; an ONNX graph lacking the
+metadata, or contradicting a setting the caller fixes, is refused by name."""
 
 from __future__ import annotations
 
@@ -104,16 +105,19 @@ def test_onnx_export_carries_the_fusion(fused_run, synth_scenes, tmp_path):
     np.testing.assert_allclose(b1, b2, atol=1e-2)
     with pytest.raises(ValueError, match="needs the frame's depth"):
         onnx_det.detect(rgb)
-    # a graph exported before fusion metadata existed is an RGB detector; half the keys is an error
+    # settings the caller fixes must agree with the metadata
+    with pytest.raises(ValueError, match=r"det\.onnx: metadata fusion='fusion3' contradicts the configured fusion='rgb'"):
+        load_detector(out, expect={"fusion": "rgb"})
+    assert load_detector(out, expect={"fusion": "fusion3", "d_min": 300}).fusion == torch_det.fusion
+    # export_onnx without fusion writes an RGB detector; a graph without handkit metadata, or
+    # lacking one fusion key, is refused by name
     plain = export_onnx(net, tmp_path / "plain.onnx", 128, k=10)
-    model = onnx.load(str(plain))
-    assert load_detector(plain).fusion == RGBDFusion()  # export_onnx without fusion: an RGB detector
-    kept = [p for p in model.metadata_props if p.key not in ("fusion", "d_min", "d_max", "invalid_depth")]
-    del model.metadata_props[:]
-    model.metadata_props.extend(kept)
-    onnx.save(model, str(tmp_path / "old.onnx"))
-    assert load_detector(tmp_path / "old.onnx").fusion == RGBDFusion()
-    model.metadata_props.add(key="fusion", value="fusion2")
-    onnx.save(model, str(tmp_path / "half.onnx"))
-    with pytest.raises(ValueError, match=r"half\.onnx.*has 'fusion' but not"):
-        load_detector(tmp_path / "half.onnx")
+    assert load_detector(plain).fusion == RGBDFusion()
+    for key, message in (("handkit_onnx_version", "has no handkit metadata"), ("d_max", "metadata lacks 'd_max'")):
+        model = onnx.load(str(plain))
+        kept = [p for p in model.metadata_props if p.key != key]
+        del model.metadata_props[:]
+        model.metadata_props.extend(kept)
+        onnx.save(model, str(tmp_path / "old.onnx"))
+        with pytest.raises(ValueError, match=rf"^detector: .*old\.onnx.*{message}"):
+            load_detector(tmp_path / "old.onnx")

@@ -17,6 +17,7 @@ from torch import nn
 from handkit.cli.export import main as export_main
 from handkit.export import DetectorWithDecoding, export_onnx
 from handkit.models import create_model, list_models
+from handkit.onnx_metadata import DETECTOR_CLASSES, imagenet_input, read_metadata
 from handkit.outputs import LEDGER, OutputError
 
 DETECTORS = {"centernet": 1, "handdetnet": 1, "duhandlocnet": 2}  # name -> num_classes tested
@@ -108,8 +109,10 @@ def test_onnx_runtime_matches_pytorch(name, exported):
         assert set(np.unique(got["sides"])) <= {-1, 0, 1}
     graph = onnx.load(path)
     assert {"MaxPool", "TopK", "GatherElements"} <= {n.op_type for n in graph.graph.node}  # decoding in-graph
-    meta = {p.key: p.value for p in graph.metadata_props}
-    assert meta["input_size"] == "64x64" and meta["k"] == str(K) and meta["outputs"] == ",".join(expected)
+    meta = read_metadata(ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]), path, "detection", name)
+    assert (meta.network, meta.input_size, meta.outputs) == (type(model).__name__, (64, 64), tuple(expected))
+    assert meta.values["k"] == str(K) and meta.values["stride"] == "4" and meta.values["fusion"] == "rgb"
+    assert meta.names("classes") == DETECTOR_CLASSES[DETECTORS[name]] and meta.inputs["images"] == imagenet_input()
 
 
 def test_handdetnet_graph_has_no_corner_head(exported):
@@ -146,6 +149,33 @@ def test_export_never_overwrites_a_file_it_did_not_write(tmp_path):
     export_onnx(tiny("centernet"), target, 64, force=True)
     export_onnx(tiny("centernet"), target, 64)  # now it is handkit's own output
     assert onnx.load(target).graph.node
+
+
+def test_capture_detector_runs_the_exported_input_size(tmp_path):
+    """A detector trained at 64 px and exported at 96 x 96: the capture detector letterboxes frames
+    into the graph's 96 px (its metadata), not the model's 64, and maps the boxes back to the frame."""
+    from handkit.capture.estimators import detector_input, load_detector
+    from handkit.data.fusion import RGBDFusion
+    from handkit.data.transforms import letterbox_affine, to_tensor_image, warp_boxes
+
+    model = tiny("centernet").eval()
+    path = export_onnx(model, tmp_path / "wide.onnx", 96, k=K)
+    detector = load_detector(path, score_threshold=0.0)
+    assert detector.input_size == 96 and model.input_size == 64
+    seen, run = [], detector._run
+    detector._run = lambda x: (seen.append(x.shape), run(x))[1]
+    rgb = np.random.default_rng(0).integers(0, 256, (60, 120, 3), np.uint8)
+    boxes, scores, sides = detector.detect(rgb)
+    assert seen == [(1, 3, 96, 96)] and len(boxes) == K and set(sides) == {-1}
+    # the same network run by PyTorch on the frame letterboxed into 96 px, its boxes mapped back
+    affine = letterbox_affine(120, 60, 96)
+    image = torch.from_numpy(to_tensor_image(detector_input(rgb, None, affine, 96, RGBDFusion()))[None])
+    wrapper = DetectorWithDecoding(model, k=K)
+    with torch.no_grad():
+        ref = dict(zip(wrapper.output_names, wrapper(image)))
+    np.testing.assert_allclose(scores, ref["scores"][0].numpy(), atol=1e-5)
+    inverse = np.linalg.inv(np.vstack([affine, [0.0, 0.0, 1.0]]))[:2]
+    np.testing.assert_allclose(boxes, warp_boxes(inverse, ref["boxes"][0].numpy()), atol=1e-3)  # frame px
 
 
 TINY_OVERRIDES = ["experiment=det_centernet", "preset=cpu", "data.input_size=64", "model.head_channels=8"]
