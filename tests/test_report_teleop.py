@@ -102,7 +102,12 @@ def test_teleop_table_two_runs_beside_paper(tmp_path):
     assert paper["TCP vs command mean mm"].isna().all() and paper["command->TCP lag ms"].isna().all()
     assert sorted(paper["time to success s"].dropna()) == ["< 100", "< 90"]
     md = (tmp_path / "out" / "teleop_b8.md").read_text()
-    assert "| circle" in md and "9.300" in md and '"gravcomp": true' in md
+    assert "| circle" in md and "| 9.3 " in md and "| 680 " in md and "gravcomp=true" in md  # mm 1 decimal, ms integer
+    header = next(line for line in md.splitlines() if line.startswith("| run"))
+    assert header.count("|") - 1 == 10 and "gains" not in header  # the main columns; settings on a line per row
+    assert any(n.startswith("`circle` (circle, scripted pilot): settings: gains kp=(1.5, 1.5, 1) ko=1 kg=1, "
+                            "disturbance none") and "command->TCP lag ms 0;" in n
+               for n in (line.removeprefix("- ") for line in md.splitlines()))
     assert (tmp_path / "out" / "teleop_trajectory_01.png").read_bytes()[:4] == b"\x89PNG"
 
 

@@ -12,6 +12,8 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
+from scipy import stats
 
 from handkit.cli.report import main as report_main
 from handkit.metrics.record import read_metrics, write_metrics
@@ -372,3 +374,146 @@ def test_detection_tables_take_only_their_runs(tmp_path, capsys):
 
     assert report_main(["detection_sides", str(runs["centernet"]), "--out", str(tmp_path / "out")]) == 2
     assert "no usable DetectionTask run" in capsys.readouterr().err
+
+
+# 6. number formats, mixed folders, seeds -----------------------------------------------------------
+
+
+def md_rows(md_path) -> list[list[str]]:
+    """The Markdown table's rows (header first), cells stripped."""
+    lines = [line for line in md_path.read_text().splitlines() if line.startswith("|")]
+    return [[c.strip() for c in line.strip("|").split("|")] for line in lines if not line.startswith("|:")]
+
+
+def test_numbers_are_formatted_per_kind_and_the_csv_keeps_full_precision(tmp_path):
+    rec = pose_record("pose3d_full", 0.61234)
+    rec["metrics"]["test"]["mean_epe_mm"] = 33.8766
+    det = det_record("det_handdetnet", 0.51234)
+    det["speed"]["fps_batch1"] = 23.456
+    runs = write_runs(tmp_path / "runs", {"pose": rec, "det": det})
+    pose3d_ablation(collect_runs([runs["pose"]]), tmp_path / "out")
+    header, *rows = md_rows(tmp_path / "out" / "pose3d_ablation.md")
+    row = dict(zip(header, rows[0]))
+    assert row["ours: AUC 20-50mm (test split)"] == "0.612" and row["ours: mean EPE mm (test split)"] == "33.9"
+    assert row["steps"] == "4" and row["params (M)"] == "2.00"
+    assert "runs (seeds)" not in header  # one run per row: no spread columns
+    assert any(n.startswith("one run per row (n=1): no seed spread") for n in table_notes(tmp_path / "out" / "pose3d_ablation.md"))
+    csv = pd.read_csv(tmp_path / "out" / "pose3d_ablation.csv")
+    assert csv["ours: AUC 20-50mm (test split)"][0] == 0.61234 and csv["ours: mean EPE mm (test split)"][0] == 33.8766
+    detection_table(collect_runs([runs["det"]]), tmp_path / "out")
+    header, *rows = md_rows(tmp_path / "out" / "detection.md")
+    ours = dict(zip(header, rows[-1]))
+    assert ours["ours: AP@[.50:.95] (test split)"] == "0.512" and ours["ours: frames/s (CPU, batch 1)"] == "23"
+    paper = dict(zip(header, rows[0]))  # the papers' frames/s are integers, their AP has 3 decimals
+    assert paper["paper: frames/s (2x TITAN RTX)"] == "6" and len(paper["paper: Egohands AP@[.50:.95]"]) == 5
+    tex = (tmp_path / "out" / "detection.tex").read_text()
+    assert "AP@[.50:.95] (test split)" in tex and "0.512" in tex and "synth\\_scenes" in tex
+
+
+def test_reports_take_their_runs_from_a_folder_of_every_kind(tmp_path, capsys):
+    ablation_runs(tmp_path / "runs")
+    gesture = {"task": "GestureTask", "experiment": "cls_rgb", "dataset": "/d", "protocol": {}, "summary": {},
+               "metrics": {"test": {"accuracy": 0.5}}}
+    teleop = {"kind": "teleop", "task": "teleop", "scenario": "circle", "metrics": {"track_mean_mm": 1.0},
+              "benchmark": {}, "summary": {"seed": 0}}
+    other = write_runs(tmp_path / "runs", {"det": det_record("det_centernet", 0.5, "centernet"), "cls": gesture,
+                                           "tel": teleop})
+    assert report_main(["ablation", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    assert f"skipped {other['cls'] / 'metrics.json'}: task 'GestureTask', not a Pose3DTask run" in err
+    assert f"skipped {other['tel'] / 'metrics.json'}: kind 'teleop', not a Pose3DTask run" in err
+    notes = table_notes(tmp_path / "out" / "pose3d_ablation.md")
+    assert any(n.startswith("skipped 3 of 7 metrics file(s)") for n in notes)
+    assert len(pd.read_csv(tmp_path / "out" / "pose3d_ablation.csv")) == 4 + 1
+    # no fusion run among them: an error naming why each was left out, and no table
+    assert report_main(["fusion", str(tmp_path / "runs"), "--out", str(tmp_path / "fusion")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("error: fusion: no usable DetectionTask run among the 7 metrics file(s)")
+    assert "not a fusion run (experiment 'det_centernet' on the RGB input" in err
+    assert not (tmp_path / "fusion").exists()
+    # the teleop table takes the teleop run and says what it skipped
+    assert report_main(["teleop", str(tmp_path / "runs"), "--out", str(tmp_path / "tel")]) == 0
+    assert "not a teleop metrics record (kind=None, task='Pose3DTask')" in capsys.readouterr().err
+    assert any(n.startswith("skipped 6 of 7 metrics file(s)") for n in table_notes(tmp_path / "tel" / "teleop_b8.md"))
+
+
+def seed_runs(root, variants: dict[str, tuple[str, tuple[float, ...]]], make, config=None, in_record=False):
+    """One run folder per (variant, seed) with its config.yaml (seed, output paths, ``config``) and no
+    seed in the record; ``in_record``: the seed in the record's ``reproducibility`` and no config.yaml."""
+    folders = {}
+    for name, (exp, values) in variants.items():
+        for seed, v in enumerate(values):
+            rec = make(exp, v)
+            if in_record:
+                rec["reproducibility"] = {"seed": seed, "torch_threads": 2, "deterministic": False}
+            folder = write_metrics(root / f"{name}_s{seed}", rec).parent
+            folders[(name, seed)] = folder
+            if in_record:
+                continue
+            cfg = {"seed": seed, "paths": {"output_dir": str(folder)}, "experiment_name": exp,
+                   "callbacks": {"ckpt": {"dirpath": f"{folder}/checkpoints"}}, **(config or {})}
+            (folder / "config.yaml").write_text(yaml.safe_dump(cfg))
+    return folders
+
+
+def test_ablation_over_three_seeds_reports_mean_std_n_and_the_welch_test(tmp_path, monkeypatch):
+    variants = {"base": ("pose3d_baseline", (0.60, 0.61, 0.62)), "cascade": ("pose3d_cascade", (0.70, 0.71, 0.69)),
+                "bone": ("pose3d_bone", (0.63, 0.59, 0.61))}
+    seed_runs(tmp_path / "runs", variants, pose_record)
+    plotted = {}
+    monkeypatch.setattr("handkit.reports.tables.plot_pck_curves",
+                        lambda curves, out, title, force=False: plotted.update(curves) or out)
+    pose3d_ablation(collect_runs([tmp_path / "runs"]), tmp_path / "out")
+    header, *rows = md_rows(tmp_path / "out" / "pose3d_ablation.md")
+    table = {r[0]: dict(zip(header, r)) for r in rows}
+    auc, vs = "ours: AUC 20-50mm (test split)", "vs baseline: AUC 20-50mm"
+    assert len(rows) == 3 + 1  # one row per variant and the mean pose
+    assert table["baseline (2 HG + res + 2 FC)"][auc] == "0.610 ± 0.010"
+    assert table["+cascade"][auc] == "0.700 ± 0.010" and table["+bone loss"][auc] == "0.610 ± 0.020"
+    assert table["+cascade"]["runs (seeds)"] == "3 (seeds 0, 1, 2)"
+    assert table["baseline (2 HG + res + 2 FC)"][vs] == "baseline"
+    p_cascade = stats.ttest_ind([0.70, 0.71, 0.69], [0.60, 0.61, 0.62], equal_var=False).pvalue
+    assert table["+cascade"][vs] == f"+0.090; p={p_cascade:.2g} < 0.05: exceeds the seed spread (better)"
+    assert table["+bone loss"][vs] == "+0.000; p=1 >= 0.05: within the seed spread"
+    notes = table_notes(tmp_path / "out" / "pose3d_ablation.md")
+    assert any("Welch's t-test (scipy.stats.ttest_ind, equal_var=False, two-sided)" in n and "p < 0.05" in n
+               for n in notes)
+    csv = pd.read_csv(tmp_path / "out" / "pose3d_ablation.csv").set_index("model")
+    assert csv.loc["+bone loss", auc] == pytest.approx(0.61)
+    assert csv.loc["+bone loss", f"{auc} std"] == pytest.approx(np.std([0.63, 0.59, 0.61], ddof=1))
+    assert csv.loc["+bone loss", f"{auc} per seed"] == "0.63;0.59;0.61"  # seeds 0, 1, 2
+    band = plotted["+cascade"]
+    assert band["pck_curve"][-1] == pytest.approx(0.70) and band["pck_std"][-1] == pytest.approx(0.01)
+
+    # one more baseline run with another learning rate: its own row (n=1), labelled by what differs
+    extra = seed_runs(tmp_path / "runs", {"lr": ("pose3d_baseline", (0.9,))}, pose_record,
+                      config={"task": {"optimizer": {"lr": 0.01}}})
+    pose3d_ablation(collect_runs([tmp_path / "runs"]), tmp_path / "out2")
+    header, *rows = md_rows(tmp_path / "out2" / "pose3d_ablation.md")
+    labels = [r[0] for r in rows]
+    assert "baseline (2 HG + res + 2 FC) [task.optimizer.lr=0.01]" in labels
+    assert "baseline (2 HG + res + 2 FC) [task.optimizer.lr=(absent)]" in labels
+    lone = dict(zip(header, rows[labels.index("baseline (2 HG + res + 2 FC) [task.optimizer.lr=0.01]")]))
+    assert lone[auc] == "0.900" and lone[vs] == "+0.290; n=1, no spread"
+    assert lone["runs (seeds)"] == "1 (seed 0)" and str(extra[("lr", 0)]) in " ".join(table_notes(tmp_path / "out2" / "pose3d_ablation.md"))
+
+
+def test_fusion_and_detection_tables_over_seeds(tmp_path):
+    variants = {"rgb": ("rgb", (0.50, 0.52, 0.51)), "depth": ("depth", (0.51, 0.49, 0.53)),
+                "fusion3": ("fusion3", (0.70, 0.72, 0.71))}
+    seed_runs(tmp_path / "runs", variants, lambda fusion, ap: det_record("det_fusion", ap, fusion=fusion),
+              in_record=True)
+    fusion_table(collect_runs([tmp_path / "runs"]), tmp_path / "out")
+    header, *rows = md_rows(tmp_path / "out" / "fusion.md")
+    table = {r[0]: dict(zip(header, r)) for r in rows}
+    vs = "vs baseline: AP@[.50:.95]"
+    assert table["RGB"]["ours: AP@[.50:.95] (test split)"] == "0.510 ± 0.010" and table["RGB"][vs] == "baseline"
+    assert "within the seed spread" in table["Depth"][vs]
+    assert "exceeds the seed spread (better)" in table["Fusion 3 (HSV, V = D)"][vs]
+    assert any(n == "baseline row: the RGB input." for n in table_notes(tmp_path / "out" / "fusion.md"))
+    detection_table(collect_runs([tmp_path / "runs"]), tmp_path / "det")
+    csv = pd.read_csv(tmp_path / "det" / "detection.csv")
+    ours = csv[csv["source"] == "ours"]
+    assert len(ours) == 3 and ours["runs (seeds)"].tolist() == ["3 (seeds 0, 1, 2)"] * 3
+    rgb = ours.set_index("model").loc["HandDetNet"]
+    assert rgb["ours: AP@[.50:.95] (test split) per seed"] == "0.5;0.52;0.51"

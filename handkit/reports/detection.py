@@ -29,6 +29,7 @@ from handkit.reports.paper_numbers import (
     OXFORD_AP,
 )
 from handkit.reports.plots import REPORT_TOOL
+from handkit.reports.seeds import SEEDS_COL, Stat, group_labels, group_runs, seeds_label, spread_columns, stat
 from handkit.reports.tables import (
     common_protocol,
     ordering_note,
@@ -131,10 +132,26 @@ def _finish(paths: list[Path], runs: list[dict[str, Any]], out_dir: Path, name: 
     return paths + ([fig] if fig else [])
 
 
+def _groups(runs: list[dict[str, Any]], order_key) -> list[list[dict[str, Any]]]:
+    """The runs as seed groups (:func:`handkit.reports.seeds.group_runs`), sorted by ``order_key`` of the first run."""
+    return sorted(group_runs(runs), key=lambda g: (order_key(g[0]), str(g[0]["run_dir"])))
+
+
+def _ours(group: list[dict[str, Any]], stage: str, key: str) -> Stat:
+    return stat(group, lambda r: r["metrics"][stage].get(key))
+
+
+def _add_columns(rows: list[dict[str, Any]], cells: dict[str, list[str]]) -> None:
+    for col, values in cells.items():
+        for row, v in zip(rows, values):
+            row[col] = v
+
+
 def detection_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "test", force: bool = False) -> list[Path]:
     """Paper A Table 1 / paper B Tables III-IV: the papers' detector rows (Egohands and Oxford AP,
-    frames/s), then one row per detection run of ours (AP@[.50:.95], AP@.5, AP@.75, VOC AP@.5,
-    frames/s) in separate columns; other tasks are skipped, different protocols refused."""
+    frames/s), then one row per detection setting of ours (runs equal but for the seed are one row,
+    mean ± std; AP@[.50:.95], AP@.5, AP@.75, VOC AP@.5, frames/s) in separate columns; other tasks
+    are skipped, different protocols refused."""
     runs, skipped, protocol = _detection_runs(records, "detection", stage)
     paper_ego, paper_ox = "paper: Egohands AP@[.50:.95]", "paper: Oxford AP@[.50:.95]"
     paper_fps = "paper: frames/s (2x TITAN RTX)"
@@ -147,29 +164,36 @@ def detection_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "
         for name in DETECTOR_ROWS
     ]
     order = list(DETECTOR_EXPERIMENTS)
-    runs = sorted(runs, key=lambda r: (order.index(r["experiment"]) if r["experiment"] in order else len(order),
-                                       str(r["run_dir"])))
-    labels = [_model_label(r) for r in runs]
-    for rec, label in zip(runs, labels):
-        m, params = rec["metrics"][stage], rec["summary"].get("parameters")
-        rows.append({"model": label, "source": "ours", "data": _data_label(rec),
-                     **{col: m.get(key) for key, col in ours.items()},
-                     ours_fps: (rec.get("speed") or {}).get("fps_batch1"), "steps": rec["summary"].get("global_step"),
-                     "params (M)": None if params is None else params / 1e6})
-    columns = ["model", "source", "data", paper_ego, paper_ox, paper_fps, *ours.values(), ours_fps, "steps", "params (M)"]
-    df = pd.DataFrame(rows, columns=columns).astype({"steps": "Int64"})
+    groups = _groups(runs, lambda r: order.index(r["experiment"]) if r["experiment"] in order else len(order))
+    labels = group_labels(groups, [_model_label(g[0]) for g in groups])
+    mine = []
+    for g, label in zip(groups, labels):
+        params = g[0]["summary"].get("parameters")
+        mine.append({"model": label, "source": "ours", "data": _data_label(g[0]),
+                     **{col: _ours(g, stage, key) for key, col in ours.items()},
+                     ours_fps: stat(g, lambda r: (r.get("speed") or {}).get("fps_batch1")),
+                     "steps": g[0]["summary"].get("global_step"), "params (M)": None if params is None else params / 1e6})
+    cells, seed_lines = spread_columns(groups, [r[ours["hand_ap"]] for r in mine], 0 if groups else None,
+                                       "AP@[.50:.95]")
+    _add_columns(mine, cells)
+    columns = ["model", "source", "data", paper_ego, paper_ox, paper_fps, *ours.values(), ours_fps, "steps",
+               "params (M)", *cells]
+    df = pd.DataFrame(rows + mine, columns=columns).astype({"steps": "Int64"})
     oxford = protocol.get("protocol") == "oxford"
     paper_ap = OXFORD_AP if oxford else EGOHANDS_AP
     notes = _notes(runs, stage, "paper A Table 1 = paper B Table III (Egohands AP@[.50:.95], frames/s on 2x TITAN RTX) "
                    "and Table IV (Oxford AP@[.50:.95])")
     notes.append(ordering_note(f"our AP@[.50:.95] vs the paper's {'Oxford' if oxford else 'Egohands'} AP@[.50:.95] "
                                "(our rows that are one of the papers' detectors)",
-                               [(label, rec["metrics"][stage].get("hand_ap"), paper_ap.get(label))
-                                for rec, label in zip(runs, labels)]))
+                               [(label, row[ours["hand_ap"]].mean, paper_ap.get(label))
+                                for row, label in zip(mine, labels)]))
+    notes += seed_lines + ([f"baseline row: {labels[0]} (our first row)."] if cells else [])
     notes += _tail(runs, skipped, records)
+    formats = {paper_ego: "frac", paper_ox: "frac", paper_fps: "int", **dict.fromkeys(ours.values(), "frac"),
+               ours_fps: "fps", "steps": "int", "params (M)": "sig3"}
     paths = write_table(df, out_dir, "detection", "Hand detection (paper A Table 1, paper B Tables III-IV)", notes,
-                        force=force)
-    return _finish(paths, runs, out_dir, "detection", labels, force)
+                        force=force, formats=formats)
+    return _finish(paths, [g[0] for g in groups], out_dir, "detection", labels, force)
 
 
 def _assigns_sides(rec: dict[str, Any]) -> str | None:
@@ -187,30 +211,39 @@ def detection_sides_table(records: list[dict[str, Any]], out_dir: Path, stage: s
     sides (one-class detectors without a body network are skipped), beside DuHandLocNet's DualHands
     figures in their own columns."""
     runs, skipped, _ = _detection_runs(records, "detection_sides", stage, accept=_assigns_sides)
-    labels = [_model_label(r) for r in runs]
+    groups = _groups(runs, lambda r: 0)
+    labels = group_labels(groups, [_model_label(g[0]) for g in groups])
     sides = ("left", "right", "hand")
     paper = {s: f"paper A Table 2: {s} AP@.5 (DualHands)" for s in sides}
     ours50 = {s: f"ours: {s} AP@.5 ({stage} split)" for s in sides}
     ours = {s: f"ours: {s} AP@[.50:.95] ({stage} split)" for s in sides}
     rows = [{"model": "DuHandLocNet", "source": "paper", "data": "DualHands",
              **{paper[s]: DUALHANDS_AP50[s] for s in sides}}]
-    for rec, label in zip(runs, labels):
-        m = rec["metrics"][stage]
-        rows.append({"model": label, "source": "ours", "data": _data_label(rec),
-                     **{ours50[s]: m.get(f"{s}_ap50") for s in sides}, **{ours[s]: m.get(f"{s}_ap") for s in sides}})
-    df = pd.DataFrame(rows, columns=["model", "source", "data", *paper.values(), *ours50.values(), *ours.values()])
+    mine = [{"model": label, "source": "ours", "data": _data_label(g[0]),
+             **{ours50[s]: _ours(g, stage, f"{s}_ap50") for s in sides},
+             **{ours[s]: _ours(g, stage, f"{s}_ap") for s in sides}} for g, label in zip(groups, labels)]
+    seeds = {SEEDS_COL: [seeds_label(g) for g in groups]} if any(len(g) > 1 for g in groups) else {}
+    _add_columns(mine, seeds)
+    df = pd.DataFrame(rows + mine, columns=["model", "source", "data", *paper.values(), *ours50.values(),
+                                            *ours.values(), *seeds])
     notes = _notes(runs, stage, "paper A Table 2 (DuHandLocNet on DualHands)") + [
         ("left / right AP: a detection counts for a side when its assigned side (body FK point within the gate, "
          "else the class head) is that side; detectors without a side (one class, no body) are not listed."),
     ]
-    notes += [ordering_note(f"left / right / hand AP@.5 of our {label} (`{rec['run_dir']}`) vs the paper's "
-                            "DuHandLocNet on DualHands",
-                            [(s, rec["metrics"][stage].get(f"{s}_ap50"), DUALHANDS_AP50[s]) for s in sides],
-                            subject="column order")
-              for rec, label in zip(runs, labels)]
+    notes += [ordering_note(f"left / right / hand AP@.5 of our {label} (`{g[0]['run_dir']}`"
+                            + (f" and {len(g) - 1} more seed(s), means" if len(g) > 1 else "")
+                            + ") vs the paper's DuHandLocNet on DualHands",
+                            [(s, row[ours50[s]].mean, DUALHANDS_AP50[s]) for s in sides], subject="column order")
+              for g, label, row in zip(groups, labels, mine)]
+    if seeds:
+        notes.append("seeds: runs equal in every recorded setting but the seed form one row, mean ± sample standard "
+                     f"deviation over them (seeds in `{SEEDS_COL}`, each run's value in the CSV's `... per seed` "
+                     "columns); the sides table compares columns, so no row is tested against another.")
     notes += _tail(runs, skipped, records)
-    paths = write_table(df, out_dir, "detection_sides", "Left / right hand AP@0.5 (paper A Table 2)", notes, force=force)
-    return _finish(paths, runs, out_dir, "detection_sides", labels, force)
+    formats = {c: "frac" for c in [*paper.values(), *ours50.values(), *ours.values()]}
+    paths = write_table(df, out_dir, "detection_sides", "Left / right hand AP@0.5 (paper A Table 2)", notes,
+                        force=force, formats=formats)
+    return _finish(paths, [g[0] for g in groups], out_dir, "detection_sides", labels, force)
 
 
 def _fusion_run(rec: dict[str, Any]) -> str | None:
@@ -229,26 +262,34 @@ def fusion_table(records: list[dict[str, Any]], out_dir: Path, stage: str = "tes
     (others skipped), ours beside the paper's 3MHand AP@[.50:.95] / AP@.5 / AP@.75."""
     runs, skipped, _ = _detection_runs(records, "fusion", stage, accept=_fusion_run)
     order = list(FUSION_AP)
-    runs = sorted(runs, key=lambda r: (order.index(_fusion(r)), str(r["run_dir"])))
-    labels = [FUSION_LABELS[_fusion(r)] for r in runs]
+    groups = _groups(runs, lambda r: order.index(_fusion(r)))
+    labels = group_labels(groups, [FUSION_LABELS[_fusion(g[0])] for g in groups])
     keys = {"hand_ap": "AP@[.50:.95]", "hand_ap50": "AP@.5", "hand_ap75": "AP@.75"}
     ours = {k: f"ours: {v} ({stage} split)" for k, v in keys.items()}
     paper = {k: f"paper B Table V: {v} (3MHand)" for k, v in keys.items()}
     rows = []
-    for rec, label in zip(runs, labels):
-        m = rec["metrics"][stage]
-        rows.append({"input": label, "model": _model_label(rec), "data (ours)": _data_label(rec),
-                     **{ours[k]: m.get(k) for k in keys},
-                     **{paper[k]: v for k, v in zip(keys, FUSION_AP[_fusion(rec)])}})
-    df = pd.DataFrame(rows, columns=["input", "model", "data (ours)", *ours.values(), *paper.values()])
+    for g, label in zip(groups, labels):
+        rows.append({"input": label, "model": _model_label(g[0]), "data (ours)": _data_label(g[0]),
+                     **{ours[k]: _ours(g, stage, k) for k in keys},
+                     **{paper[k]: v for k, v in zip(keys, FUSION_AP[_fusion(g[0])])}})
+    rgb = next((i for i, g in enumerate(groups) if _fusion(g[0]) == "rgb"), None)
+    cells, seed_lines = spread_columns(groups, [r[ours["hand_ap"]] for r in rows], rgb, "AP@[.50:.95]")
+    _add_columns(rows, cells)
+    df = pd.DataFrame(rows, columns=["input", "model", "data (ours)", *ours.values(), *paper.values(), *cells])
     data = [r["summary"].get("data") or {} for r in runs]
     ranges = sorted({(d.get("d_min"), d.get("d_max")) for d in data}, key=str)
     notes = _notes(runs, stage, "paper B Table V (HandDetNet on 3MHand)") + [
         "depth working range (mm): " + ", ".join(f"{_num(a)}-{_num(b)}" for a, b in ranges) + "; near = bright (SPEC §3).",
         ordering_note("our AP@[.50:.95] vs the paper's 3MHand AP@[.50:.95] (one row per input)",
-                      [(label, rec["metrics"][stage].get("hand_ap"), FUSION_AP[_fusion(rec)][0])
-                       for rec, label in zip(runs, labels)]),
+                      [(label, row[ours["hand_ap"]].mean, FUSION_AP[_fusion(g[0])][0])
+                       for g, label, row in zip(groups, labels, rows)]),
     ]
+    notes += seed_lines
+    if cells:
+        notes.append("baseline row: the RGB input." if rgb is not None else
+                     "baseline row: none (no RGB-input run), so no row is tested.")
     notes += _tail(runs, skipped, records)
-    paths = write_table(df, out_dir, "fusion", "RGB-D early fusion (paper B Table V)", notes, force=force)
-    return _finish(paths, runs, out_dir, "fusion", labels, force)
+    formats = {c: "frac" for c in [*ours.values(), *paper.values()]}
+    paths = write_table(df, out_dir, "fusion", "RGB-D early fusion (paper B Table V)", notes, force=force,
+                        formats=formats)
+    return _finish(paths, [g[0] for g in groups], out_dir, "fusion", labels, force)

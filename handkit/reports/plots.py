@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import numpy as np
 
 from handkit.outputs import atomic_output_file
 
@@ -25,11 +26,16 @@ def save_figure(fig: plt.Figure, out: Path, force: bool = False) -> Path:
 
 
 def plot_pck_curves(curves: dict[str, dict[str, list[float]]], out: Path, title: str, force: bool = False) -> Path:
-    """One 3D PCK curve per label: ``curves[label] = {"thresholds_mm": [...], "pck_curve": [...]}``."""
+    """One 3D PCK curve per label: ``curves[label] = {"thresholds_mm": [...], "pck_curve": [...]}``; with
+    ``"pck_std"`` (the standard deviation over seeds) a band of ± one std around the curve."""
     fig, ax = plt.subplots(figsize=(5.5, 4.0), dpi=120)
     for label, c in curves.items():
         style = "--" if "mean pose" in label else "-"
-        ax.plot(c["thresholds_mm"], c["pck_curve"], style, label=label, linewidth=1.6)
+        (line,) = ax.plot(c["thresholds_mm"], c["pck_curve"], style, label=label, linewidth=1.6)
+        if c.get("pck_std") is not None:
+            mean, std = np.asarray(c["pck_curve"], float), np.asarray(c["pck_std"], float)
+            ax.fill_between(c["thresholds_mm"], mean - std, mean + std, color=line.get_color(), alpha=0.2,
+                            linewidth=0)
     ax.set_xlabel("error threshold (mm)")
     ax.set_ylabel("3D PCK")
     ax.set_ylim(0, 1)
@@ -42,8 +48,6 @@ def plot_pck_curves(curves: dict[str, dict[str, list[float]]], out: Path, title:
 
 def plot_confusion(confusion, labels, out: Path, title: str, force: bool = False) -> Path:
     """Row-normalised confusion matrix (rows: true class, columns: predicted), counts in each cell."""
-    import numpy as np
-
     counts = np.asarray(confusion, float)
     rates = counts / np.maximum(counts.sum(1, keepdims=True), 1)
     n = len(labels)

@@ -13,21 +13,25 @@ import itertools
 import json
 import math
 import os
+import re
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from handkit.metrics.record import METRICS_FILE, read_metrics
 from handkit.outputs import atomic_output_file
+from handkit.reports.formats import format_cell
 from handkit.reports.paper_numbers import (
     POSE3D_ABLATION_FIG9,
     POSE3D_ABLATION_FIG9_METRIC,
     POSE3D_ABLATION_LABELS,
 )
 from handkit.reports.plots import REPORT_TOOL, plot_pck_curves
+from handkit.reports.seeds import Stat, group_labels, group_runs, per_seed, spread_columns, stat
 
 #: Keys of a recorded protocol (``record["protocol"]``) that change no reported number: the
 #: protocol's label and the score threshold of the run's test figure. Every other key is compared.
@@ -234,23 +238,62 @@ def ordering_note(what: str, items: Sequence[tuple[str, Any, Any]], subject: str
             f"n = {len(labels)}).")
 
 
-def _cell(v: Any) -> str:
-    """Markdown cell: floats to 3 decimals, missing values empty."""
-    if v is None or (not isinstance(v, str) and pd.isna(v)):
-        return ""
-    return f"{v:.3f}" if isinstance(v, float) else str(v)
+def shown_frame(df: pd.DataFrame, formats: dict[str, str] | None = None) -> pd.DataFrame:
+    """``df`` as text for Markdown / LaTeX: each column's numbers in its kind of :mod:`handkit.reports.formats`
+    (``formats[column]``; floats of a column not named: 3 significant digits), missing cells empty."""
+    formats = formats or {}
+    unknown = sorted(set(formats) - set(df.columns))
+    if unknown:
+        raise ValueError(f"number formats name no column of the table: {', '.join(unknown)}")
+    return pd.DataFrame({c: [format_cell(v, formats.get(c)) for v in df[c]] for c in df.columns}, columns=df.columns)
+
+
+def csv_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` at full precision for the CSV: a column of :class:`~handkit.reports.seeds.Stat` cells holds
+    the mean; where a cell has more than one run, ``<column> std`` and ``<column> per seed`` (the values,
+    ``;``-separated, in the order of the row's seeds) follow it."""
+    out: dict[str, list[Any]] = {}
+    for c in df.columns:
+        cells = list(df[c])
+        stat_cells = [v for v in cells if isinstance(v, Stat)]
+        if not stat_cells:
+            out[c] = cells
+            continue
+        out[c] = [v.mean if isinstance(v, Stat) else v for v in cells]
+        if any(len(v.values) > 1 for v in stat_cells):
+            out[f"{c} std"] = [v.std if isinstance(v, Stat) else None for v in cells]
+            out[f"{c} per seed"] = [per_seed(v) if isinstance(v, Stat) else None for v in cells]
+    return pd.DataFrame(out)
+
+
+_TEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+                "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "±": r"$\pm$"}
+
+
+def _tex_escape(text: str) -> str:
+    """LaTeX text: the special characters escaped (one pass), ``±`` as ``$\\pm$``."""
+    return re.sub(r"[\\&%$#_{}~^±]", lambda m: _TEX_SPECIAL[m.group()], str(text))
 
 
 def write_table(df: pd.DataFrame, out_dir: Path, name: str, title: str, notes: list[str],
-                force: bool = False) -> list[Path]:
+                force: bool = False, formats: dict[str, str] | None = None,
+                md_columns: Sequence[str] | None = None) -> list[Path]:
     """Write ``name``.md (title, table, notes), ``name``.tex and ``name``.csv into ``out_dir``, each
-    through the output guard (only files a handkit tool wrote are overwritten unless ``force``)."""
-    md = [f"# {title}", "", df.map(_cell).to_markdown(index=False, disable_numparse=True), ""]
+    through the output guard (only files a handkit tool wrote are overwritten unless ``force``).
+
+    Markdown and LaTeX show ``md_columns`` (default: all) with the number formats ``formats``
+    (column -> kind of :mod:`handkit.reports.formats`); the CSV holds every column at full precision
+    (:func:`csv_frame`)."""
+    shown = shown_frame(df, formats)
+    if md_columns is not None:
+        shown = shown[list(md_columns)]
+    md = [f"# {title}", "", shown.to_markdown(index=False, disable_numparse=True), ""]
     md += [f"- {n}" for n in notes]
+    tex = shown.map(_tex_escape).rename(columns=_tex_escape)
     texts = {
         "md": "\n".join(md) + "\n",
-        "tex": df.to_latex(index=False, float_format="%.3f", na_rep="--", caption=title, label=f"tab:{name}", escape=True),
-        "csv": df.to_csv(index=False),
+        "tex": tex.to_latex(index=False, na_rep="--", caption=title, label=f"tab:{name}", escape=False),
+        "csv": csv_frame(df).to_csv(index=False),
     }
     paths = []
     for ext, text in texts.items():
@@ -287,70 +330,86 @@ def backend_row_label(rec: dict[str, Any], m: dict[str, Any]) -> tuple[str, str]
     return label, f"{label}: {what}; run on the full images (no ground-truth crop); {misses}."
 
 
+def _mean_curve(group: Sequence[dict[str, Any]], stage: str) -> dict[str, list[float]] | None:
+    """The group's mean PCK curve at ``stage`` and, over more than one run, its standard deviation
+    (``pck_std``); None when a run lacks the curve or the runs' thresholds differ."""
+    curves = [(r.get("curves") or {}).get(stage) for r in group]
+    if any(not isinstance(c, dict) or c.get("pck_curve") is None for c in curves):
+        return None
+    if any(c["thresholds_mm"] != curves[0]["thresholds_mm"] for c in curves):
+        return None
+    values = np.asarray([c["pck_curve"] for c in curves], float)
+    out = {"thresholds_mm": list(curves[0]["thresholds_mm"]), "pck_curve": values.mean(0).tolist()}
+    if len(values) > 1:
+        out["pck_std"] = values.std(0, ddof=1).tolist()
+    return out
+
+
+#: number formats of the ablation table's columns (kinds of handkit.reports.formats)
+def _ablation_formats(stage: str) -> dict[str, str]:
+    return {f"ours: AUC 20-50mm ({stage} split)": "frac", f"ours: PCK@20mm ({stage} split)": "frac",
+            f"ours: mean EPE mm ({stage} split)": "mm", f"ours: median EPE mm ({stage} split)": "mm",
+            POSE3D_ABLATION_FIG9_METRIC: "frac", "steps": "int", "params (M)": "sig3"}
+
+
 def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "test", force: bool = False) -> list[Path]:
-    """Paper A Fig. 9 ablation: one row per pose run (other tasks are skipped), the paper's 3D PCK
-    beside ours, a mean-pose row, and a PCK-curve plot (``pose3d_ablation.png``). Runs scored under
-    different protocols are refused (:func:`common_protocol`). ``force``: overwrite report files no
-    handkit tool wrote."""
+    """Paper A Fig. 9 ablation: one row per pose setting (other tasks are skipped; runs equal but for the
+    seed are one row, mean ± std over them, :mod:`handkit.reports.seeds`), the paper's 3D PCK beside
+    ours, a mean-pose row, and a PCK-curve plot with the seed spread as a band
+    (``pose3d_ablation.png``). Runs scored under different protocols are refused
+    (:func:`common_protocol`). ``force``: overwrite report files no handkit tool wrote."""
     runs, skipped = select_runs(records, "ablation", "Pose3DTask", stage)
     common_protocol(runs, "ablation")
     order = list(POSE3D_ABLATION_FIG9)
-    runs = sorted(runs, key=lambda r: (is_backend_record(r),
-                                       order.index(r["experiment"]) if r["experiment"] in order else len(order),
-                                       str(r.get("run_dir"))))
+    groups = sorted(group_runs(runs), key=lambda g: (is_backend_record(g[0]), order.index(g[0]["experiment"])
+                                                     if g[0]["experiment"] in order else len(order),
+                                                     str(g[0].get("run_dir"))))
     ours_auc, ours_pck = f"ours: AUC 20-50mm ({stage} split)", f"ours: PCK@20mm ({stage} split)"
     ours_mean, ours_median = f"ours: mean EPE mm ({stage} split)", f"ours: median EPE mm ({stage} split)"
+    keys = {ours_auc: "auc_20_50", ours_pck: "pck@20", ours_mean: "mean_epe_mm", ours_median: "median_epe_mm"}
     paper_col = POSE3D_ABLATION_FIG9_METRIC
-    rows, curves, ordering, backend_notes = [], {}, [], []
-    for rec in runs:
-        m, summary = rec["metrics"][stage], rec["summary"]
-        exp = rec["experiment"]
-        if is_backend_record(rec):  # another method (e.g. MediaPipe): its own row, never an ablation row
-            label, note = backend_row_label(rec, m)
+    backend_notes, names = [], []
+    for g in groups:
+        if is_backend_record(g[0]):  # another method (e.g. MediaPipe): its own row, never an ablation row
+            label, note = backend_row_label(g[0], g[0]["metrics"][stage])
             backend_notes.append(note)
-            rows.append({"model": label, "cascade": "", "bone loss": "", "data (ours)": Path(str(rec["dataset"])).name,
-                         ours_auc: m.get("auc_20_50"), ours_pck: m.get("pck@20"), ours_mean: m.get("mean_epe_mm"),
-                         ours_median: m.get("median_epe_mm"), paper_col: None, "steps": None, "params (M)": None})
-            if stage in (rec.get("curves") or {}):
-                curves[label] = rec["curves"][stage]
-            continue
-        label = POSE3D_ABLATION_LABELS.get(exp, exp)
+            names.append(label)
+        else:
+            names.append(POSE3D_ABLATION_LABELS.get(g[0]["experiment"], g[0]["experiment"]))
+    labels = group_labels(groups, names)
+    rows, curves, ordering = [], {}, []
+    for g, label in zip(groups, labels):
+        rec, summary = g[0], g[0]["summary"]
+        backend = is_backend_record(rec)
         params = summary.get("parameters")
-        rows.append(
-            {
-                "model": label,
-                "cascade": "yes" if (summary.get("model") or {}).get("cascade") else "no",
-                "bone loss": "yes" if (summary.get("loss") or {}).get("use_bone_loss") else "no",
-                "data (ours)": Path(str(rec["dataset"])).name,
-                ours_auc: m.get("auc_20_50"),
-                ours_pck: m.get("pck@20"),
-                ours_mean: m.get("mean_epe_mm"),
-                ours_median: m.get("median_epe_mm"),
-                paper_col: POSE3D_ABLATION_FIG9.get(exp),
-                "steps": summary.get("global_step"),
-                "params (M)": None if params is None else params / 1e6,
-            }
-        )
-        ordering.append((label, m.get("auc_20_50"), POSE3D_ABLATION_FIG9.get(exp)))
-        if stage in (rec.get("curves") or {}):
-            curves[label] = rec["curves"][stage]
-    ref = next((r for r in runs if isinstance(r["metrics"].get(f"{stage}/mean_pose"), dict)), None)
+        rows.append({
+            "model": label,
+            "cascade": "" if backend else ("yes" if (summary.get("model") or {}).get("cascade") else "no"),
+            "bone loss": "" if backend else ("yes" if (summary.get("loss") or {}).get("use_bone_loss") else "no"),
+            "data (ours)": Path(str(rec["dataset"])).name,
+            **{col: stat(g, lambda r, k=k: r["metrics"][stage].get(k)) for col, k in keys.items()},
+            paper_col: None if backend else POSE3D_ABLATION_FIG9.get(rec["experiment"]),
+            "steps": None if backend else summary.get("global_step"),
+            "params (M)": None if backend or params is None else params / 1e6,
+        })
+        if not backend:
+            ordering.append((label, rows[-1][ours_auc].mean, POSE3D_ABLATION_FIG9.get(rec["experiment"])))
+        if (curve := _mean_curve(g, stage)) is not None:
+            curves[label] = curve
+    ours = [i for i, g in enumerate(groups) if not is_backend_record(g[0])]
+    baseline = next((i for i in ours if groups[i][0]["experiment"] == "pose3d_baseline"), ours[0] if ours else None)
+    cells, seed_lines = spread_columns(groups, [r[ours_auc] for r in rows], baseline, "AUC 20-50mm")
+    for col, values in cells.items():
+        for row, v in zip(rows, values):
+            row[col] = v
+    ref = next((g for g in groups if all(isinstance(r["metrics"].get(f"{stage}/mean_pose"), dict) for r in g)), None)
     if ref is not None:
-        m = ref["metrics"][f"{stage}/mean_pose"]
-        rows.append(
-            {
-                "model": "mean pose (training-set mean)",
-                "cascade": "",
-                "bone loss": "",
-                "data (ours)": Path(str(ref["dataset"])).name,
-                ours_auc: m.get("auc_20_50"),
-                ours_pck: m.get("pck@20"),
-                ours_mean: m.get("mean_epe_mm"),
-                ours_median: m.get("median_epe_mm"),
-            }
-        )
-        if f"{stage}/mean_pose" in (ref.get("curves") or {}):
-            curves["mean pose"] = ref["curves"][f"{stage}/mean_pose"]
+        rows.append({"model": "mean pose (training-set mean)", "cascade": "", "bone loss": "",
+                     "data (ours)": Path(str(ref[0]["dataset"])).name,
+                     **{col: stat(ref, lambda r, k=k: r["metrics"][f"{stage}/mean_pose"].get(k))
+                        for col, k in keys.items()}})
+        if (curve := _mean_curve(ref, f"{stage}/mean_pose")) is not None:
+            curves["mean pose"] = curve
     df = pd.DataFrame(rows).astype({"steps": "Int64"})
     datasets = sorted({str(r["dataset"]) for r in runs})
     notes = [
@@ -362,10 +421,14 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
          "3D PCK and its 20-50 mm AUC as its metrics but not the threshold of this figure); ours are the runs "
          "listed, so compare the ordering of the rows, not the absolute values, unless the data and preset match."),
         ordering_note("our AUC 20-50mm vs the paper's Fig. 9 3D PCK", ordering),
+        *seed_lines,
+        *([(f"baseline row: {labels[baseline]}; the PCK plot draws each row's mean curve with a band of ± one "
+           "standard deviation over its seeds.")] if cells and baseline is not None else []),
         *backend_notes,
         *skipped_note(skipped, _total(records)),
-        "runs: " + ", ".join(f"`{r['run_dir']}`" for r in runs),
+        "runs: " + ", ".join(f"`{r['run_dir']}`" for g in groups for r in g),
     ]
-    paths = write_table(df, out_dir, "pose3d_ablation", "3DHandPoseNet ablation (paper A, Fig. 9)", notes, force=force)
+    paths = write_table(df, out_dir, "pose3d_ablation", "3DHandPoseNet ablation (paper A, Fig. 9)", notes, force=force,
+                        formats=_ablation_formats(stage))
     paths.append(plot_pck_curves(curves, out_dir / "pose3d_ablation.png", f"3D PCK ({stage} split)", force=force))
     return paths

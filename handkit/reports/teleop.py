@@ -18,7 +18,6 @@ command was back within 10 mm of the pilot's path, and the holds after which it 
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -31,9 +30,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from handkit.reports.formats import format_cell
 from handkit.reports.paper_numbers import TELEOP_MEASURES, TELEOP_TABLE_B8, TELEOP_TASK_LIMITS_S
 from handkit.reports.plots import save_figure
-from handkit.reports.tables import collect_runs, write_table
+from handkit.reports.seeds import RULE, SEEDS_COL, Stat, group_runs, run_seed, seeds_label, versus_baseline
+from handkit.reports.tables import collect_runs, run_where, skipped_note, warn_skipped, write_table
 from handkit.teleop.simlog import LOG_FILE, SimLog, as_sim_log
 
 #: Mapping gains shown in the table's ``gains`` column (SPEC §6: k_p, k_o, k_g), when present.
@@ -216,22 +217,167 @@ def paper_comparison_notes(rows: list[dict[str, Any]]) -> list[str]:
     return ["ours vs the paper (computed from the rows above): " + "; ".join(parts) + "."]
 
 
+#: the B-VIII table's columns in Markdown / LaTeX (the CSV holds every column)
+MAIN_COLUMNS = ["run", "scenario", "pilot", COL_COVERAGE, COL_CMD_MEAN, COL_E2E_MEAN, COL_DELAY, COL_CAPTURE_TCP,
+                "success", "time to success s"]
+#: number formats (kinds of handkit.reports.formats) of the teleop tables' columns
+FORMATS = {"fingertip err mean mm": "mm", COL_COVERAGE: "pct", COL_MISSED: "int", COL_CMD_MEAN: "mm",
+           COL_CMD_RMS: "mm", COL_CMD_MAX: "mm", COL_E2E_MEAN: "mm", COL_LAG: "ms", COL_DELAY: "ms",
+           COL_CAPTURE_TCP: "ms", COL_RECOVERY_MAX: "s", COL_UNRECOVERED: "int", "processing ms": "sig3",
+           "time to success s": "s", "clamps": "int", "perceived hands %": "pct", "perception missed hands": "int",
+           "wrist err mean mm": "mm", "pose EPE mm": "mm", "command vs pilot path mean mm": "mm",
+           "perception ms/frame": "ms", "seed": "int"}
+#: the measures a row's notes line gives beside the main table (column -> text before the value)
+DETAIL_COLUMNS = (COL_MISSED, COL_CMD_RMS, COL_CMD_MAX, COL_LAG, "fingertip err mean mm", COL_RECOVERY_MAX,
+                  COL_UNRECOVERED, "processing ms", "clamps")
+
+
+def select_teleop(records: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[tuple[str, str]]]:
+    """The teleop records (``kind: "teleop"``) and every skipped ``(file, reason)`` (warned on stderr,
+    starting with the files :func:`collect_runs` could not read); none left: ``ValueError``."""
+    runs, skipped = [], list(getattr(records, "skipped", []))
+    for i, rec in enumerate(records):
+        if rec.get("kind") == "teleop":
+            runs.append(rec)
+            continue
+        reason = f"not a teleop metrics record (kind={rec.get('kind')!r}, task={rec.get('task')!r})"
+        warn_skipped(run_where(rec, i), reason)
+        skipped.append((run_where(rec, i), reason))
+    if not runs:
+        raise ValueError(f"teleop report: no usable teleop run among the {len(records) + len(getattr(records, 'skipped', []))} "
+                         "metrics file(s) given: " + "; ".join(f"{f}: {r}" for f, r in skipped))
+    return runs, skipped
+
+
+def _run_row(rec: dict[str, Any], benchmarks: list[dict[str, Any]]) -> dict[str, Any]:
+    """One run's row: every setting and measure (the CSV's columns)."""
+    m = rec["metrics"]
+    coverage, missed = hand_coverage(rec)
+    row = {
+        "run": Path(rec["run_dir"]).name,
+        "scenario": rec.get("scenario"),
+        "pilot": rec.get("pilot"),
+        "gains": _gains(rec.get("mapping", {})),
+        "disturbance": _disturbance(rec.get("disturbance") or {}),
+        COL_FILTER: _pilot_filter(rec.get("mapping") or {}),
+        "finger mapping": (rec.get("mapping") or {}).get("mode"),
+        "fingertip err mean mm": m.get("fingers/tip_err_mean_mm"),
+        "seed": rec.get("summary", {}).get("seed"),
+        COL_COVERAGE: _percent(coverage),
+        COL_MISSED: missed,
+        COL_CMD_MEAN: m.get("track_mean_mm"),
+        COL_CMD_RMS: m.get("track_rms_mm"),
+        COL_CMD_MAX: m.get("track_max_mm"),
+        COL_E2E_MEAN: m.get("e2e_mean_mm"),
+        COL_LAG: m.get("latency_ms"),
+        COL_DELAY: m.get("e2e_latency_ms"),
+        COL_CAPTURE_TCP: m.get("capture_to_tcp_ms"),
+        COL_RECOVERY: (rec.get("mapping") or {}).get("recovery"),
+        COL_RECOVERY_MAX: m.get("recovery_max_s"),
+        COL_UNRECOVERED: m.get("unrecovered"),
+        "processing ms": m.get("processing_mean_ms"),
+        "success": _success(m.get("task/success")),
+        "time to success s": m.get("task/time_to_success_s"),
+        "clamps": m.get("counts/total"),
+    }
+    if len(benchmarks) > 1:
+        row["benchmark"] = benchmarks.index(rec["benchmark"])
+    return row
+
+
+#: the text columns of a row (taken from its first run: equal over a seed group but for the seed)
+_TEXT_COLUMNS = ("run", "scenario", "pilot", "gains", "disturbance", COL_FILTER, "finger mapping", COL_RECOVERY,
+                 "benchmark")
+
+
+def _group_row(rows: list[dict[str, Any]], seeds: list[int | None]) -> dict[str, Any]:
+    """A seed group's row: the text of its first run, each number a :class:`Stat` over its runs, the
+    successes counted (``"2/3"``) where the group has more than one run."""
+    out: dict[str, Any] = {}
+    for col in rows[0]:
+        if col in _TEXT_COLUMNS:
+            out[col] = rows[0][col]
+        elif col == "success":
+            done = [r["success"] for r in rows if r["success"]]
+            out[col] = (done[0] if len(rows) == 1 else f"{done.count('yes')}/{len(done)} yes") if done else ""
+        elif col == "seed":
+            out[col] = rows[0][col] if len(rows) == 1 else " ".join("?" if s is None else str(s) for s in seeds)
+        else:
+            out[col] = Stat(tuple(None if r[col] is None else float(r[col]) for r in rows), tuple(seeds))
+    return out
+
+
+def _value_text(value: Any, col: str) -> str:
+    text = format_cell(value, FORMATS.get(col))
+    return text or "n/a"
+
+
+def _settings_line(row: dict[str, Any], group: list[dict[str, Any]], plots: list[str]) -> str:
+    """A row's settings and the measures the main table leaves out, in one notes line."""
+    seeds = ", ".join("?" if run_seed(r) is None else str(run_seed(r)) for r in group)
+    parts = [f"gains {row['gains'] or 'n/a'}", f"disturbance {row['disturbance'] or 'none'}",
+             f"{COL_FILTER} {row[COL_FILTER]}", f"finger mapping {row['finger mapping'] or 'n/a'}",
+             f"recovery {row[COL_RECOVERY] or 'n/a'}", f"seed{'s' if len(group) > 1 else ''} {seeds}"]
+    if "benchmark" in row:
+        parts.append(f"benchmark {row['benchmark']}")
+    measures = "; ".join(f"{col} {_value_text(row[col], col)}" for col in DETAIL_COLUMNS)
+    where = ", ".join(f"`{r['run_dir']}`" for r in group)
+    return (f"`{row['run']}` ({row['scenario']}, {row['pilot']} pilot): settings: " + ", ".join(parts)
+            + f"; more measures: {measures}" + (f"; trajectory plot(s): {', '.join(plots)}" if plots else "")
+            + f"; run folder(s): {where}.")
+
+
+def _baseline_cells(groups: list[list[dict[str, Any]]], rows: list[dict[str, Any]]) -> tuple[dict[str, list[str]], list[str]]:
+    """With repeated runs: the ``runs (seeds)`` column and each row's ``TCP vs command mean mm`` against
+    its scenario's baseline row (the scenario's first undisturbed row, else its first row)."""
+    if all(len(g) == 1 for g in groups):
+        return {}, [("one run per row (n=1): no seed spread; repeat a run with seed=0,1,2 (handkit-teleop -m ... "
+                    "seed=0,1,2) for mean ± std over seeds.")]
+    col = f"vs scenario baseline: {COL_CMD_MEAN}"
+    base: dict[Any, int] = {}
+    for i, row in enumerate(rows):
+        if row["scenario"] not in base or (row["disturbance"] == "" and rows[base[row["scenario"]]]["disturbance"]):
+            base[row["scenario"]] = i
+    cells = {SEEDS_COL: [seeds_label(g) for g in groups],
+             col: [versus_baseline(row[COL_CMD_MEAN], rows[base[row["scenario"]]][COL_CMD_MEAN],
+                                   i == base[row["scenario"]], higher_is_better=False, places=1)
+                   for i, row in enumerate(rows)]}
+    note = (f"seeds: runs equal in every recorded setting but the seed (metrics record without results + config.yaml "
+            f"without seed and output paths) form one row: numbers are mean ± sample standard deviation over its "
+            f"runs, `success` counts the runs that succeeded, seeds in `{SEEDS_COL}`, each run's value in the CSV's "
+            f"`... per seed` columns. `{col}`: per scenario, the first undisturbed row is the baseline; {RULE}.")
+    return cells, [note]
+
+
+def _benchmark_text(bench: dict[str, Any]) -> str:
+    """Fixed benchmark settings as ``key=value`` pairs (lists of equal numbers shortened)."""
+    def value(v: Any) -> str:
+        if isinstance(v, dict):
+            return "(" + ", ".join(f"{k}={value(x)}" for k, x in sorted(v.items())) + ")"
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        return f"{v:.6g}" if isinstance(v, float) else str(v)
+    return ", ".join(f"{k}={value(v)}" for k, v in sorted(bench.items()))
+
+
 def teleop_b8(
     records: list[dict[str, Any]], out_dir: Path, mix_benchmarks: bool = False, force: bool = False
 ) -> list[Path]:
-    """Table B-VIII analogue: one row per teleop run, paper B's rows below, and a trajectory plot
+    """Table B-VIII analogue: one row per teleop setting (runs equal but for the seed are one row, mean ±
+    std over them), paper B's rows below; Markdown / LaTeX show :data:`MAIN_COLUMNS`, each row's
+    settings and other measures follow as a notes line, the CSV holds every column. A trajectory plot
     (``teleop_trajectory_NN.png``) per run folder that holds a ``log.npz``; with closed-loop
     (perception pilot) runs also the table ``teleop_closed_loop`` (:func:`closed_loop_rows`).
+    Records of other tasks are skipped with a warning and a note; none left: ``ValueError``.
 
     Runs scored with different fixed ``benchmark`` settings (servo gains, gravity compensation,
     contacts) are refused unless ``mix_benchmarks``; then a ``benchmark`` column numbers them.
     Every file goes through the output guard; ``force`` overwrites files no handkit tool wrote.
     """
-    if not records:
-        raise ValueError("teleop report: no runs given")
-    for rec in records:
-        if rec.get("kind") != "teleop":
-            raise ValueError(f"{rec['run_dir']}: not a teleop metrics record (kind={rec.get('kind')!r})")
+    total = len(records) + len(getattr(records, "skipped", []))
+    records, skipped = select_teleop(records)
     benchmarks = distinct_benchmarks(records)
     if len(benchmarks) > 1 and not mix_benchmarks:
         keys = sorted({k for b in benchmarks for k in b if any(b.get(k) != o.get(k) for o in benchmarks)})
@@ -239,52 +385,32 @@ def teleop_b8(
             f"teleop runs were scored with different benchmark settings (differing: {', '.join(keys)}); "
             "report them separately or pass mix_benchmarks=True"
         )
-    rows, paths = [], []
+    run_rows, plots, paths = {}, {}, []
     for i, rec in enumerate(records):
-        m, run_dir = rec["metrics"], Path(rec["run_dir"])
-        coverage, missed = hand_coverage(rec)
-        row = {
-            "run": run_dir.name,
-            "scenario": rec.get("scenario"),
-            "pilot": rec.get("pilot"),
-            "gains": _gains(rec.get("mapping", {})),
-            "disturbance": _disturbance(rec.get("disturbance") or {}),
-            COL_FILTER: _pilot_filter(rec.get("mapping") or {}),
-            "finger mapping": (rec.get("mapping") or {}).get("mode"),
-            "fingertip err mean mm": m.get("fingers/tip_err_mean_mm"),
-            "seed": rec.get("summary", {}).get("seed"),
-            COL_COVERAGE: _percent(coverage),
-            COL_MISSED: missed,
-            COL_CMD_MEAN: m.get("track_mean_mm"),
-            COL_CMD_RMS: m.get("track_rms_mm"),
-            COL_CMD_MAX: m.get("track_max_mm"),
-            COL_E2E_MEAN: m.get("e2e_mean_mm"),
-            COL_LAG: m.get("latency_ms"),
-            COL_DELAY: m.get("e2e_latency_ms"),
-            COL_CAPTURE_TCP: m.get("capture_to_tcp_ms"),
-            COL_RECOVERY: (rec.get("mapping") or {}).get("recovery"),
-            COL_RECOVERY_MAX: m.get("recovery_max_s"),
-            COL_UNRECOVERED: m.get("unrecovered"),
-            "processing ms": m.get("processing_mean_ms"),
-            "success": _success(m.get("task/success")),
-            "time to success s": m.get("task/time_to_success_s"),
-            "clamps": m.get("counts/total"),
-        }
-        if len(benchmarks) > 1:
-            row["benchmark"] = benchmarks.index(rec["benchmark"])
+        run_dir = Path(rec["run_dir"])
+        run_rows[rec["run_dir"]] = _run_row(rec, benchmarks)
+        plots[rec["run_dir"]] = []
         if (run_dir / LOG_FILE).is_file():
             png = trajectory_plot(
                 SimLog.load(run_dir / LOG_FILE),
                 out_dir / f"teleop_trajectory_{i:02d}.png",
-                title=f"{run_dir.name}: {row['scenario']}",
+                title=f"{run_dir.name}: {rec.get('scenario')}",
                 force=force,
             )
-            row["trajectory plot"] = png.name
+            plots[rec["run_dir"]].append(png.name)
             paths.append(png)
-        rows.append(row)
+    groups = group_runs(records)
+    rows = [_group_row([run_rows[r["run_dir"]] for r in g], [run_seed(r) for r in g]) for g in groups]
+    for row, g in zip(rows, groups):
+        row["trajectory plot"] = " ".join(p for r in g for p in plots[r["run_dir"]]) or None
+    cells, seed_lines = _baseline_cells(groups, rows)
+    for col, values in cells.items():
+        for row, v in zip(rows, values):
+            row[col] = v
     all_rows = rows + _paper_rows()
-    df = pd.DataFrame(all_rows).astype({"clamps": "Int64", "seed": "Int64", COL_MISSED: "Int64",
-                                        COL_UNRECOVERED: "Int64"})
+    df = pd.DataFrame(all_rows)
+    main = ["run", "scenario", "pilot", *([SEEDS_COL] if cells else []), *MAIN_COLUMNS[3:], *list(cells)[1:],
+            *(["benchmark"] if len(benchmarks) > 1 else [])]
     notes = [
         (
             f"ours, `{COL_COVERAGE}` / `{COL_MISSED}`: control frames (all of the run, warm-up included, pooled over "
@@ -329,12 +455,16 @@ def teleop_b8(
             "end-to-end columns; it has no servo-only figure. Its task trials: box carry < 100 s, cup insertion "
             "< 90 s, all successful. The paper's robot and pilot are real, ours simulated."
         ),
-        *paper_comparison_notes(all_rows),
+        *paper_comparison_notes(list(run_rows.values()) + _paper_rows()),
+        *seed_lines,
+        "each row's settings and the measures the table leaves out (the CSV has them all as columns):",
+        *(_settings_line(row, g, [p for r in g for p in plots[r["run_dir"]]]) for row, g in zip(rows, groups)),
     ]
     if len(benchmarks) == 1:
-        notes.append(f"benchmark settings (all runs): `{json.dumps(benchmarks[0], sort_keys=True)}`")
+        notes.append(f"benchmark settings (all runs): {_benchmark_text(benchmarks[0])}")
     else:
-        notes += [f"benchmark {j}: `{json.dumps(b, sort_keys=True)}`" for j, b in enumerate(benchmarks)]
+        notes += [f"benchmark {j}: {_benchmark_text(b)}" for j, b in enumerate(benchmarks)]
+    notes += skipped_note(skipped, total)
     notes.append("runs: " + ", ".join(f"`{r['run_dir']}`" for r in records))
     paths = (
         write_table(
@@ -344,6 +474,8 @@ def teleop_b8(
             "Teleoperation tracking, latency and tasks (paper B, Table B-VIII)",
             notes,
             force=force,
+            formats={c: k for c, k in FORMATS.items() if c in df.columns},
+            md_columns=main,
         )
         + paths
     )
@@ -351,6 +483,11 @@ def teleop_b8(
     if closed:
         paths += closed_loop_table(closed, out_dir, force=force)
     return paths
+
+
+#: the closed-loop table's columns in Markdown / LaTeX (the CSV holds every column)
+CLOSED_LOOP_MAIN = ["run", "perception", "perceived hands %", "wrist err mean mm", "pose EPE mm", COL_COVERAGE,
+                    COL_CMD_MEAN, COL_E2E_MEAN, COL_DELAY, COL_CAPTURE_TCP]
 
 
 def closed_loop_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -393,7 +530,8 @@ def closed_loop_rows(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def closed_loop_table(records: list[dict[str, Any]], out_dir: Path, force: bool = False) -> list[Path]:
-    """``teleop_closed_loop`` md / tex / csv: :func:`closed_loop_rows` with notes on what each column measures."""
+    """``teleop_closed_loop`` md / tex / csv: :func:`closed_loop_rows` (Markdown / LaTeX: :data:`CLOSED_LOOP_MAIN`,
+    the other columns in one notes line per run; the CSV: all) with notes on what each column measures."""
     rows = closed_loop_rows(records)
     df = pd.DataFrame(rows).astype(
         {"seed": "Int64", COL_MISSED: "Int64", "perception missed hands": "Int64"}
@@ -401,6 +539,7 @@ def closed_loop_table(records: list[dict[str, Any]], out_dir: Path, force: bool 
     ours = [r | {"pilot": "closed_loop"} for r in rows if not str(r["run"]).startswith("paper")]
     parts = _circle_vs_paper(ours)
     untrained = sum(1 for r in ours if r.get("perception") == "untrained")
+    rest = [c for c in df.columns if c not in CLOSED_LOOP_MAIN]
     notes = [
         ("perception (handkit.teleop.closed_loop): `perceived hands %` / `perception missed hands` = pilot hands the "
          "network + depth turned into a record, of the rendered ones; `wrist err` / `pose EPE` over the perceived "
@@ -412,6 +551,9 @@ def closed_loop_table(records: list[dict[str, Any]], out_dir: Path, force: bool 
          f"`{COL_E2E_MEAN}` / `{COL_DELAY}`: {TELEOP_MEASURES['ours_e2e']}."),
         f"paper: paper B, Table B-VIII: {TELEOP_MEASURES['paper']}.",
         "ours vs the paper (computed from the rows above): " + "; ".join(parts) + ".",
+        "each run's settings and the measures the table leaves out (the CSV has them all as columns):",
+        *(f"`{row['run']}`: " + "; ".join(f"{c} {_value_text(row.get(c), c)}" for c in rest) + "."
+          for row in ours),
     ]
     if untrained:
         notes.append(f"{untrained} run(s) used an untrained stand-in network (perception = untrained): their "
@@ -419,7 +561,8 @@ def closed_loop_table(records: list[dict[str, Any]], out_dir: Path, force: bool 
     notes.append("runs: " + ", ".join(f"`{r['run_dir']}`" for r in records))
     return write_table(df, out_dir, "teleop_closed_loop",
                        "Closed-loop teleoperation: perception pilot -> robot (paper B, Table B-VIII)", notes,
-                       force=force)
+                       force=force, formats={c: k for c, k in FORMATS.items() if c in df.columns},
+                       md_columns=CLOSED_LOOP_MAIN)
 
 
 def teleop_table(

@@ -71,8 +71,9 @@ def test_circle_recovers_after_a_dropout_and_a_swap_and_the_report_says_so(tmp_p
     assert code == 0
     table = (tmp_path / "reports" / "teleop_b8.md").read_text()
     assert "back on pilot path max s" in table
-    assert re.search(r"\|\s*reanchor\s*\|\s*0\.000\s*\|\s*4\s*\|", table)  # recovery, max s, unrecovered
-    assert re.search(r"\|\s*converge\s*\|\s*0\.\d+\s*\|\s*0\s*\|", table)
+    # each row's settings line: recovery, then the measures the main table leaves out
+    assert re.search(r"recovery reanchor, .*back on pilot path max s 0\.00; unrecovered holds 4;", table)
+    assert re.search(r"recovery converge, .*back on pilot path max s 0\.\d+; unrecovered holds 0;", table)
 
 
 def test_box_carry_succeeds_and_fails_scored_on_dropout_and_swap(tmp_path):
