@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import textwrap
 from collections.abc import Sequence
 
 from rich.console import Console
@@ -144,7 +145,7 @@ def _parse_options(pairs: list[str] | None) -> dict:
     for pair in pairs or []:
         key, sep, value = pair.partition("=")
         if not sep or not key:
-            raise SystemExit(f"--option expects KEY=VALUE, got {pair!r}")
+            raise ValueError(f"--option expects KEY=VALUE, got {pair!r}")
         try:
             options[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -172,23 +173,51 @@ def _convert(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _converter_help(name: str) -> tuple[str, str]:
+    """(description, epilog) of ``convert NAME --help``: the converter's own summary, source, layout
+    and options (class attributes beside its code; defaults read from its ``__init__``)."""
+    from data_tools.convert import CONVERTERS, option_defaults
+
+    cls = CONVERTERS[name]
+    source = textwrap.fill(cls.source, 100, initial_indent="  ", subsequent_indent="    ", break_on_hyphens=False,
+                           break_long_words=False)
+    description = (f"{cls.summary}\n\nwhere to get it:\n{source}\n\n"
+                   f"expected under --src (exactly the files it reads):\n{textwrap.indent(cls.layout.rstrip(), '  ')}")
+    defaults = {k: v if isinstance(v, str) else json.dumps(v) for k, v in option_defaults(name).items()}
+    if not defaults:
+        return description, "converter options (--option KEY=VALUE): none"
+    width = max(len(k) + 1 + len(v) for k, v in defaults.items())
+    lines = [textwrap.fill(cls.option_help[k], 100, initial_indent=f"  {f'{k}={v}':<{width}}  ",
+                           subsequent_indent=" " * (width + 4)) for k, v in defaults.items()]
+    return description, "converter options (--option KEY=VALUE, repeatable; shown with their defaults):\n" + "\n".join(lines)
+
+
 def _add_convert(sub: argparse._SubParsersAction) -> None:
     from data_tools.convert import CONVERTERS
 
-    p = sub.add_parser("convert", help="convert a raw dataset into the unified format (resumable)")
-    p.add_argument("name", choices=sorted(CONVERTERS),
-                   help="dataset converter (rhd has to unpickle the published annotation pickles: its "
-                   "unpickler admits only numpy arrays and plain values, and refuses any other class or function)")
-    p.add_argument("--src", required=True, help="raw dataset root, as published")
-    p.add_argument("--out", required=True, help="output dataset folder")
-    p.add_argument("--split", action="append", default=None, help="split(s) to convert (default: all)")
-    p.add_argument("--on-error", choices=("fail", "skip"), default="fail", help="bad records: stop, or skip and list")
-    p.add_argument("--shard-size", type=int, default=1000, help="records per resumable shard")
-    p.add_argument("--option", action="append", default=None, metavar="KEY=VALUE",
-                   help="converter option (repeatable), e.g. egohands split_rule=random, rhd hands=dominant")
-    p.add_argument("--allow-empty", action="store_true", help="accept a conversion that writes no record")
-    _add_force(p)
-    p.set_defaults(func=_convert)
+    width = max(map(len, CONVERTERS)) + 2
+    listing = "\n".join(f"  {name:<{width}}{cls.summary}" for name, cls in sorted(CONVERTERS.items()))
+    p = sub.add_parser("convert", help="convert a published dataset into the unified format (resumable)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Convert a published dataset, read from its own files, into the unified format.\n"
+                                   "handkit-data convert NAME --help: where to get it, the tree --src must hold, "
+                                   f"its options.\n\nconverters:\n{listing}")
+    names = p.add_subparsers(dest="name", required=True, metavar="NAME", help="the converter (listed above)")
+    for name, cls in sorted(CONVERTERS.items()):
+        description, epilog = _converter_help(name)
+        c = names.add_parser(name, description=description, epilog=epilog,
+                             formatter_class=argparse.RawDescriptionHelpFormatter)
+        c.add_argument("--src", required=True, help="the dataset's folder as published (the tree above)")
+        c.add_argument("--out", required=True, help="output dataset folder")
+        c.add_argument("--split", action="append", default=None, choices=cls.splits,
+                       help="split to convert (repeatable; default: every split present)")
+        c.add_argument("--on-error", choices=("fail", "skip"), default="fail", help="bad records: stop, or skip and list")
+        c.add_argument("--shard-size", type=int, default=1000, help="records per resumable shard")
+        c.add_argument("--option", action="append", default=None, metavar="KEY=VALUE",
+                       help="converter option (repeatable; listed below)")
+        c.add_argument("--allow-empty", action="store_true", help="accept a conversion that writes no record")
+        _add_force(c)
+        c.set_defaults(func=_convert)
 
 
 def _export_coco(args: argparse.Namespace, console: Console) -> int:
@@ -221,7 +250,9 @@ def _add_import_coco(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("import-coco", help="build a dataset folder from COCO keypoint JSON")
     p.add_argument("json", help="COCO .json (e.g. from export-coco, edited in a labelling tool)")
     p.add_argument("--out", required=True, help="output dataset folder")
-    p.add_argument("--image-root", default=None, help="folder the file_name paths are relative to")
+    p.add_argument("--image-root", default=None,
+                   help="folder the file_name paths are relative to (a relative path is taken from the current "
+                        "folder; default: the image root of the dataset it was exported from)")
     _add_force(p)
     p.set_defaults(func=_import_coco)
 

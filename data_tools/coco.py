@@ -9,7 +9,8 @@ one ``hand`` category. What COCO has no field for travels in ``attributes`` (ann
 proposal source / score / review state, so that import restores the dataset it came from. Bodies
 (and ``body_id``) are not exported. On import an edit made in a labelling tool wins over those
 copies: the category over ``attributes.side`` (sides as categories), a changed visibility flag over
-``attributes.kp2d_state`` (:func:`parse_coco`).
+``attributes.kp2d_state`` (:func:`parse_coco`). Import reads the images from ``image_root`` (a relative
+one from the current working directory) and refuses a file whose image paths are not files there.
 """
 
 from __future__ import annotations
@@ -303,11 +304,52 @@ def parse_coco(path: str | os.PathLike) -> CocoFile:
     return CocoFile(path, manifest_in, samples, instances, images, annotations)
 
 
-def import_coco(path: str | os.PathLike, out: str | os.PathLike, image_root: str | None = None,
+def _image_root(parsed: CocoFile, image_root: str | os.PathLike | None) -> Path:
+    """The absolute folder the file's image paths are relative to: ``image_root`` (a relative one from
+    the current working directory), else the exporting manifest's ``image_root`` (a relative one from
+    the COCO file's folder); ValueError when neither is given, FileNotFoundError when it is no folder."""
+    path = parsed.path
+    if image_root is not None:
+        root = Path(image_root).expanduser().resolve()
+    else:
+        declared = parsed.manifest.get("image_root")
+        if declared is None:
+            raise ValueError(f"{path}: the file names no image root (no 'handkit_manifest.image_root'); pass "
+                             "--image-root, the folder its file_name paths are relative to")
+        if not isinstance(declared, str):
+            raise ValueError(f"{path}: field 'handkit_manifest.image_root' is {json_kind(declared)}, expected a path")
+        root = (path.parent / declared).resolve()
+    if not root.is_dir():
+        raise FileNotFoundError(f"{path}: image root {root} is not a folder"
+                                + ("" if image_root is not None else " (from 'handkit_manifest.image_root'; pass --image-root)"))
+    return root
+
+
+def _check_images(parsed: CocoFile, root: Path) -> None:
+    """FileNotFoundError naming the COCO file, the first ``images[i]`` entry whose ``file_name`` (or
+    handkit depth / mask path) is not a file under ``root``, the path tried and how many more are missing."""
+    missing = []
+    for i, (row, img) in enumerate(zip(parsed.samples, parsed.images)):
+        for field, key in (("file_name", "image_path"), ("handkit.depth_path", "depth_path"),
+                           ("handkit.mask_path", "mask_path")):
+            if row[key] is not None:
+                tried = schema.path_under(root, row[key], f"{parsed.path}: images[{i}]: field {field!r}:")
+                if not tried.is_file():
+                    missing.append((i, img.get("id"), field, row[key], tried))
+    if missing:
+        i, image_id, field, name, tried = missing[0]
+        more = f" ({len(missing) - 1} more image paths are missing)" if len(missing) > 1 else ""
+        raise FileNotFoundError(f"{parsed.path}: images[{i}] (id {image_id!r}): field {field!r} {name!r}: no such "
+                                f"file {tried}{more}; --image-root must be the folder the paths are relative to")
+
+
+def import_coco(path: str | os.PathLike, out: str | os.PathLike, image_root: str | os.PathLike | None = None,
                 force: bool = False) -> dict[str, int]:
     """Build a unified dataset at ``out`` from COCO JSON ``path`` (:func:`parse_coco`; a hand without
-    ``attributes.instance_id`` gets its annotation index). ``image_root`` defaults to the exporting
-    manifest's."""
+    ``attributes.instance_id`` gets its annotation index). ``image_root`` is the folder the image
+    paths are relative to (a relative one is taken from the current working directory); it defaults
+    to the exporting manifest's. Every referenced image must exist there (:func:`_check_images`);
+    the manifest records the absolute root."""
     parsed = parse_coco(path)
     path = parsed.path
     instances = [dict(row, instance_id=i if row["instance_id"] is None else row["instance_id"])
@@ -319,11 +361,9 @@ def import_coco(path: str | os.PathLike, out: str | os.PathLike, image_root: str
         except (ValueError, TypeError, OverflowError) as e:  # a wrong-typed handkit field passed through
             raise ValueError(f"{path}: {entries}: a field does not fit the {name} table ({e})") from e
     sam, ins = tables["samples"], tables["instances"]
-    root = image_root if image_root is not None else parsed.manifest.get("image_root", ".")
-    if not isinstance(root, (str, os.PathLike)):
-        raise ValueError(f"{path}: field 'handkit_manifest.image_root' is {json_kind(root)}, expected a path")  # noqa: TRY004
+    root = _image_root(parsed, image_root)
+    _check_images(parsed, root)
     manifest = schema.make_manifest(parsed.manifest.get("dataset", "coco"), sam, image_root=str(root), imported_from=str(path))
-    inputs = [path] + ([root] if Path(root).is_absolute() else [])  # a relative root lies inside out
-    with schema.atomic_dataset_dir(out, "handkit-data import-coco", inputs=inputs, force=force) as tmp:
+    with schema.atomic_dataset_dir(out, "handkit-data import-coco", inputs=[path, root], force=force) as tmp:
         schema.write_tables(tmp, manifest, sam, ins)
     return {"samples": len(parsed.samples), "instances": len(instances)}

@@ -1,4 +1,5 @@
-"""Grid image of dataset samples with boxes, side labels, hand and body skeletons (and depth)."""
+"""Grid image of dataset samples with boxes, side labels, hand and body skeletons (and depth with its
+colour bar in mm)."""
 
 from __future__ import annotations
 
@@ -32,6 +33,11 @@ def check_preview_settings(out: Path, n: int, cols: int, size: int) -> None:
     check_number("--n", n, 1, MAX_PREVIEW_SAMPLES, integer=True)
     check_number("--cols", cols, 1, MAX_PREVIEW_SAMPLES, integer=True)
     check_number("--size (px)", size, 16, MAX_TILE_SIZE, integer=True)
+
+
+def colorbar_width(size: int) -> int:
+    """Width (px) of the depth colour bar beside a ``size`` px depth tile."""
+    return max(40, size // 4)
 
 
 def _placeholder(width: int, height: int, text: str) -> np.ndarray:
@@ -69,7 +75,9 @@ def render_preview(
     size: int = 256,
     depth: bool = False,
 ) -> np.ndarray:
-    """BGR grid of ``n`` random samples, each a ``size`` square (two side by side with ``depth``).
+    """BGR grid of ``n`` random samples, each a ``size`` square; with ``depth`` the colourised depth
+    (:func:`handkit.viz.colorize_depth`, near = red, no depth = black) beside it, then its colour bar
+    in mm (:func:`colorbar_width` px wide; its scale is that sample's nearest depth .. 99th percentile).
 
     The grid has min(cols, count) columns and ceil(count / columns) rows of the count drawn samples.
     """
@@ -103,8 +111,14 @@ def render_preview(
         viz.draw_label(tile, s["sample_id"], (0, size - 1), (30, 30, 30), scale=0.3, text_color=(255, 255, 255))
         if depth:
             d = None if s["depth_path"] is None else load_depth_mm(ds.resolve(s["depth_path"]), s["depth_encoding"])
-            d_img = _placeholder(size, size, "no depth") if d is None else viz.colorize_depth(d)
-            tile = np.concatenate([tile, viz.letterbox(d_img, size, size)[0]], axis=1)
+            scale_mm = None if d is None else viz.depth_range(d)
+            if scale_mm is None:
+                d_img = _placeholder(size, size, "no depth")
+                bar = np.full((size, colorbar_width(size), 3), 255, np.uint8)
+            else:
+                d_img = viz.colorize_depth(d, scale_mm)
+                bar = viz.depth_colorbar(size, colorbar_width(size), scale_mm)
+            tile = np.concatenate([tile, viz.letterbox(d_img, size, size)[0], bar], axis=1)
         tiles.append(tile)
     return viz.grid(tiles, min(cols, len(tiles)))
 

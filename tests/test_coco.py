@@ -3,6 +3,7 @@ visibility, side), nor the handkit fields it carries in attributes."""
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -40,6 +41,14 @@ def test_round_trip_is_lossless(scenes, tmp_path, side_as):
     assert validate_dataset(tmp_path / "back") == []
 
 
+def write_images(root, names=("a.png", "sub/b.jpg", "c.png"), width=40, height=30):
+    """Tiny real images (PNG / JPEG by extension) at ``root / name``; returns ``root``."""
+    for name in names:
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        assert cv2.imwrite(str(root / name), np.full((height, width, 3), 100, np.uint8))
+    return root
+
+
 def test_coco_visibility_mapping_and_plain_tool_files(tmp_path):
     """A labelling tool's file without handkit attributes still imports: visibility -> states, side from category."""
     coco = {
@@ -50,6 +59,7 @@ def test_coco_visibility_mapping_and_plain_tool_files(tmp_path):
     }
     js = tmp_path / "tool.json"
     js.write_text(json.dumps(coco))
+    write_images(tmp_path / "images")
     import_coco(js, tmp_path / "ds", image_root=str(tmp_path / "images"))  # the output may not lie in the images
     ds = read_dataset(tmp_path / "ds")
     assert ds.instances.column("hand_side").to_pylist() == ["right"]
@@ -64,7 +74,7 @@ def test_coco_visibility_mapping_and_plain_tool_files(tmp_path):
 
 TOOL_FILE = {
     "images": [{"id": 7, "file_name": "a.png", "width": 40, "height": 30},
-               {"id": 8, "file_name": "sub/b.png", "width": 40, "height": 30}],
+               {"id": 8, "file_name": "sub/b.jpg", "width": 40, "height": 30}],
     "categories": [{"id": 1, "name": "left"}, {"id": 2, "name": "right"}],
     "annotations": [{"id": 1, "image_id": 7, "category_id": 2, "bbox": [1, 2, 10, 12],
                      "keypoints": [5.0, 6.0, 2] * 21},
@@ -88,14 +98,15 @@ def _edit(entries, index, **fields):
 def _import(tmp_path, coco):
     js = tmp_path / "tool.json"
     js.write_text(json.dumps(coco))
-    return import_coco(js, tmp_path / "ds", image_root=str(tmp_path / "images"))
+    return import_coco(js, tmp_path / "ds", image_root=str(write_images(tmp_path / "images")))
 
 
 def test_plain_tool_file_imports(tmp_path):
     assert _import(tmp_path, TOOL_FILE) == {"samples": 2, "instances": 2}
     ds = read_dataset(tmp_path / "ds")
     assert ds.instances.column("hand_side").to_pylist() == ["right", "left"]
-    assert ds.samples.column("image_path").to_pylist() == ["a.png", "sub/b.png"]
+    assert ds.samples.column("image_path").to_pylist() == ["a.png", "sub/b.jpg"]
+    assert validate_dataset(tmp_path / "ds") == []  # the images are there, with the sizes the file gives
 
 
 @pytest.mark.parametrize("entries, index, fields, message", [
@@ -156,4 +167,42 @@ def test_unreadable_file_is_named(tmp_path, content, message):
 def test_utf8_bom_is_accepted(tmp_path):
     js = tmp_path / "tool.json"
     js.write_bytes(b"\xef\xbb\xbf" + json.dumps(TOOL_FILE).encode())
-    assert import_coco(js, tmp_path / "ds", image_root=str(tmp_path / "images")) == {"samples": 2, "instances": 2}
+    images = write_images(tmp_path / "images")
+    assert import_coco(js, tmp_path / "ds", image_root=str(images)) == {"samples": 2, "instances": 2}
+
+
+def test_relative_image_root_is_taken_from_the_current_folder(tmp_path, monkeypatch):
+    work = tmp_path / "work"
+    write_images(work / "frames")
+    (tmp_path / "tool.json").write_text(json.dumps(TOOL_FILE))
+    monkeypatch.chdir(work)
+    assert data_main(["import-coco", str(tmp_path / "tool.json"), "--out", "../ds", "--image-root", "frames"]) == 0
+    ds = read_dataset(tmp_path / "ds")
+    assert ds.manifest["image_root"] == str((work / "frames").resolve())
+    assert ds.resolve("sub/b.jpg").is_file()
+    assert validate_dataset(tmp_path / "ds") == []  # every image path points at a real file
+
+
+@pytest.mark.parametrize("entries, index, fields, field", [
+    ("images", 1, {"file_name": "sub/missing.jpg"}, "file_name"),
+    ("images", 1, {"handkit": {"depth_path": "depth/b.png"}}, "handkit.depth_path"),
+])
+def test_missing_image_names_the_file_entry_and_path(tmp_path, capsys, entries, index, fields, field):
+    js = tmp_path / "tool.json"
+    js.write_text(json.dumps(_edit(entries, index, **fields)))
+    images = write_images(tmp_path / "images")
+    assert data_main(["import-coco", str(js), "--out", str(tmp_path / "ds"), "--image-root", str(images)]) == 2
+    out = capsys.readouterr().out
+    name = fields.get("file_name") or fields["handkit"]["depth_path"]
+    assert f"{js}: images[1] (id 8): field '{field}' '{name}': no such file {images / name}" in out
+    assert not (tmp_path / "ds").exists()
+
+
+def test_image_root_must_be_given_or_recorded(tmp_path, capsys):
+    js = tmp_path / "tool.json"
+    js.write_text(json.dumps(TOOL_FILE))
+    assert data_main(["import-coco", str(js), "--out", str(tmp_path / "ds")]) == 2
+    assert "names no image root (no 'handkit_manifest.image_root'); pass --image-root" in capsys.readouterr().out
+    assert data_main(["import-coco", str(js), "--out", str(tmp_path / "ds"), "--image-root", str(tmp_path / "no")]) == 2
+    assert f"image root {tmp_path / 'no'} is not a folder" in capsys.readouterr().out
+    assert not (tmp_path / "ds").exists()

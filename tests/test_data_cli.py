@@ -11,6 +11,7 @@ import pytest
 
 from data_tools import cli
 from data_tools.cli import main
+from data_tools.preview import colorbar_width
 from data_tools.stats import dataset_stats
 from handkit import viz
 from handkit.data.validate import validate_dataset
@@ -76,7 +77,8 @@ def test_preview_writes_grid(tiny: Path, tmp_path: Path, depth: bool):
     args = ["preview", str(tiny), "--out", str(out), "--n", "3", "--cols", "2", "--size", "64"]
     assert main(args + (["--depth"] if depth else [])) == 0
     img = cv2.imread(str(out))
-    assert img.shape == (2 * 64, 2 * 64 * (2 if depth else 1), 3)
+    tile_width = 64 + (64 + colorbar_width(64) if depth else 0)  # image, depth, the depth's colour bar
+    assert img.shape == (2 * 64, 2 * tile_width, 3)
     assert (img != 0).any()
 
 

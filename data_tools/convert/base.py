@@ -6,7 +6,9 @@ converts in shards of ``shard_size`` records into ``.<out>.partial/`` beside the
 run resumes from the shards already written (the partial folder is kept on purpose, and the
 failure message says so); the finished folder is renamed onto ``out`` in one step. A bad record
 raises :class:`ConversionError`; with ``on_error="skip"`` it is listed in ``errors.csv`` instead.
-A conversion that writes no record is an error unless ``allow_empty``.
+A conversion that writes no record is an error unless ``allow_empty``. A ``src`` without the
+converter's layout is refused before anything is written, naming the first missing file or folder
+(:func:`check_source`).
 
 ``out`` follows the output rules of :mod:`handkit.outputs`: absent, empty or an earlier handkit
 output (``force`` replaces any other folder), and never the source, inside it, or around it.
@@ -23,7 +25,7 @@ import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pyarrow as pa
@@ -63,15 +65,30 @@ class Converter(abc.ABC):
     """Base class of one dataset's converter (one module per dataset, see ``data_tools.convert``).
 
     Subclasses set ``name`` (registry key), ``dataset`` (the ``dataset`` column), ``version`` (bump
-    it when the output changes) and ``splits`` (accepted ``--split`` names), and implement
-    :meth:`annotation_files`, :meth:`items` and :meth:`convert`. Images are referenced relative to
-    the raw root ``src`` (the manifest's ``image_root``).
+    it when the output changes) and ``splits`` (accepted ``--split`` names), describe themselves for
+    ``handkit-data convert NAME --help`` (``summary``, ``source``, ``layout``, ``option_help``), and
+    implement :meth:`missing_source`, :meth:`annotation_files`, :meth:`items` and :meth:`convert`.
+    Images are referenced relative to the raw root ``src`` (the manifest's ``image_root``).
     """
 
     name: str = ""
     dataset: str = ""
     version: str = "1"
     splits: tuple[str, ...] = ()
+    #: one line for ``handkit-data convert --help``
+    summary: str = ""
+    #: where the dataset's authors publish it: page and archive names
+    source: str = ""
+    #: the tree ``--src`` must hold: exactly the files the converter reads
+    layout: str = ""
+    #: ``--option`` name -> what it does, one per keyword of ``__init__`` (defaults are read from there)
+    option_help: ClassVar[dict[str, str]] = {}
+
+    @abc.abstractmethod
+    def missing_source(self, src: Path, splits: Sequence[str] | None) -> str | None:
+        """The first file or folder of :attr:`layout` (relative to the existing folder ``src``; a
+        folder ends in ``/``) that converting ``splits`` (None: every split present, at least one)
+        needs and ``src`` lacks; None when the layout is there. Checked before anything is written."""
 
     @abc.abstractmethod
     def annotation_files(self, src: Path) -> list[Path]:
@@ -99,6 +116,28 @@ class Converter(abc.ABC):
 
 
 # --------------------------------------------------------------------------- helpers for converters
+def first_missing(src: Path, paths: Sequence[str]) -> str | None:
+    """The first of ``paths`` (relative to ``src``; a trailing ``/`` means a folder) that ``src`` lacks."""
+    for p in paths:
+        if not ((src / p).is_dir() if p.endswith("/") else (src / p).is_file()):
+            return p
+    return None
+
+
+def check_source(conv: Converter, src: Path, splits: Sequence[str] | None) -> None:
+    """FileNotFoundError naming ``src`` and the first missing file or folder of the converter's
+    layout (the expected tree as a note) when ``src`` is not a source folder of ``conv``."""
+    if not src.is_dir():
+        e = FileNotFoundError(f"{src}: source folder not found")
+    else:
+        missing = conv.missing_source(src, splits)
+        if missing is None:
+            return
+        e = FileNotFoundError(f"{src}: not the {conv.name} layout: {missing} is missing")
+    e.add_note(f"--src must hold (handkit-data convert {conv.name} --help):\n{conv.layout.rstrip()}")
+    raise e
+
+
 def image_size(path: Path, record: str) -> tuple[int, int]:
     """(width, height) from the image header; ConversionError naming the file when unreadable."""
     try:
@@ -231,13 +270,12 @@ def run_conversion(
         raise ValueError(f"on_error must be 'fail' or 'skip', got {on_error!r}")
     check_number("shard_size", shard_size, 1, MAX_SHARD_SIZE, integer=True)
     src = Path(src).resolve()
-    if not src.is_dir():
-        raise FileNotFoundError(f"{src}: source folder not found")
-    out = check_output_dir(out, inputs=[src], force=force)
-    splits = list(splits or conv.available_splits(src))
-    unknown = set(splits) - set(conv.splits)
+    unknown = set(splits or ()) - set(conv.splits)
     if unknown:
         raise ValueError(f"{conv.name}: unknown splits {sorted(unknown)}; choose from {list(conv.splits)}")
+    check_source(conv, src, list(splits) if splits else None)
+    out = check_output_dir(out, inputs=[src], force=force)
+    splits = list(splits or conv.available_splits(src))
     items = conv.items(src, splits)
     state = _state(conv, src, splits, items, shard_size, on_error)
     if (out / "manifest.json").is_file():

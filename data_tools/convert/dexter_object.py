@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -55,6 +55,19 @@ class DexterObject(FingertipSequences):
     dataset = "dexter_object"
     version = "1"
     sequences = SEQUENCES
+    summary = "Dexter+Object (ECCV 2016): RGB-D, 5 fingertips in 3D, left hands; evaluation only"
+    source = "https://handtracker.mpi-inf.mpg.de/projects/RealtimeHO/dexter+object.htm"
+    layout = f"""\
+<src>/ = dexter+object/
+  data/<Seq>/                       Seq in {', '.join(SEQUENCES)} (those present)
+    color/<frame>.png|bmp|jpg       colour frames; the i-th by sorted name <-> annotation line i
+    depth/<frame>.png               (optional) depth frames, paired the same way
+    annotations/<Seq>2D.txt         per line 5 fingertips u, v (depth px)
+    annotations/<Seq>3D.txt         per line 5 fingertips x, y, z (mm; z = 32001: missing)
+(calibration/ and Minimal-Hand's my_<Seq>3D.txt are not read)
+"""
+    option_help: ClassVar[dict[str, str]] = {"flip_xy": "true: negate x, y of the 3D file values before the depth->colour [R|t] "
+                              "(Minimal-Hand's reading); false: use them as stored"}
 
     def __init__(self, flip_xy: bool = True) -> None:
         super().__init__()

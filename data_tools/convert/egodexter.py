@@ -54,6 +54,17 @@ class EgoDexter(FingertipSequences):
     version = "1"
     sequences = SEQUENCES
     frame_folders = FOLDERS
+    summary = "EgoDexter (ICCV 2017): egocentric RGB-D, 5 fingertips in 3D; evaluation only"
+    source = "https://handtracker.mpi-inf.mpg.de/projects/OccludedHands/EgoDexter.htm"
+    layout = f"""\
+<src>/ = EgoDexter/
+  data/<Seq>/                       Seq in {', '.join(SEQUENCES)} (those present)
+    color/<frame>.png               colour frames; the i-th by sorted name <-> annotation line i
+    depth/<frame>.png               (optional) depth frames, paired the same way
+    color_on_depth/<frame>.png      (optional) listed only: its path is kept in extra
+    annotation.txt                  per line 5 fingertips 'u, v;' (depth px; -1: missing)
+    annotation.txt_3D.txt           per line 5 fingertips 'x, y, z;' (mm; 0, 0, 0: missing)
+"""
 
     def _files(self, src: Path, seq: str) -> dict[str, Path]:
         folder = src / "data" / seq

@@ -36,13 +36,20 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.io
 
 from data_tools.convert import register_converter
-from data_tools.convert.base import ConversionError, Converter, Record, check_finite, image_size
+from data_tools.convert.base import (
+    ConversionError,
+    Converter,
+    Record,
+    check_finite,
+    first_missing,
+    image_size,
+)
 
 METADATA = "metadata.mat"
 #: hand field -> (hand_side, owner)
@@ -91,6 +98,22 @@ class EgoHands(Converter):
     dataset = "egohands"
     version = "1"
     splits = ("train", "val", "test")
+    summary = "EgoHands (ICCV 2015): egocentric RGB, up to 4 hands (owner, side), polygons"
+    source = ("http://vision.soic.indiana.edu/projects/egohands/ : egohands_data.zip (about 1.3 GB; it has no "
+              "top-level folder, so unzip it into one)")
+    layout = f"""\
+<src>/                              the unzipped egohands_data.zip
+  {METADATA}                      struct 'video': the 48 videos, their labelled frames and hand polygons
+  _LABELLED_SAMPLES/<VIDEO_ID>/
+    frame_<NNNN>.jpg                each labelled frame (NNNN = frame_num; its header gives the size)
+(polygons.mat and the Matlab scripts are not read)
+"""
+    option_help: ClassVar[dict[str, str]] = {
+        "split_rule": "official (the ICCV 2015 Main Split by video) or random (per frame; not comparable)",
+        "test_fraction": "split_rule=random: fraction of frames in test",
+        "val_fraction": "split_rule=random: fraction of frames in val",
+        "seed": "split_rule=random: seed of the per-frame hash",
+    }
 
     def __init__(self, split_rule: str = "official", test_fraction: float = 0.1, val_fraction: float = 0.0,
                  seed: int = 0) -> None:
@@ -117,6 +140,9 @@ class EgoHands(Converter):
         if u < self.test_fraction:
             return "test"
         return "val" if u < self.test_fraction + self.val_fraction else "train"
+
+    def missing_source(self, src: Path, splits) -> str | None:
+        return first_missing(src, [METADATA, "_LABELLED_SAMPLES/"])
 
     def annotation_files(self, src: Path) -> list[Path]:
         return [src / METADATA]

@@ -37,6 +37,16 @@ class Fingerspelling5(Converter):
     version = "1"
     splits = ("train", "test")
     TEST_SUBJECTS: tuple[str, ...] = ("E",)
+    summary = "ASL fingerspelling5 (2011): RGB-D crops, 24 letters, 5 subjects; labels only"
+    source = ("https://empslocal.ex.ac.uk/people/staff/np331/index.php?section=FingerSpellingDataset : "
+              "fingerspelling5.tar.bz2 (unpacks to dataset5/)")
+    layout = f"""\
+<src>/dataset5/                     (or --src is dataset5/ itself)
+  <subject>/<letter>/               subjects {', '.join(SUBJECTS)} ({', '.join(TEST_SUBJECTS)} -> split test, the others train);
+                                    letters {''.join(LETTERS)} (no j, z); labels come from these names
+    color_<k>_<nnnn>.png            every color*.png is a sample (its header gives the size)
+    depth_<k>_<nnnn>.png            (optional) its depth: the colour name with color -> depth
+"""
 
     def options(self) -> dict:
         return {"test_subjects": list(self.TEST_SUBJECTS)}
@@ -54,6 +64,15 @@ class Fingerspelling5(Converter):
     def available_splits(self, src: Path) -> list[str]:
         present = {self._split(s) for s in self._subjects(src)}
         return [s for s in self.splits if s in present]
+
+    def missing_source(self, src: Path, splits) -> str | None:
+        if not self._subjects(src):
+            return f"dataset5/<subject>/ for any subject of {', '.join(SUBJECTS)}"
+        for split in splits or ():
+            if split not in self.available_splits(src):
+                wanted = [s for s in SUBJECTS if self._split(s) == split]
+                return f"a {split} subject folder: " + " or ".join(f"{self._root(src)}{s}/" for s in wanted)
+        return None
 
     def annotation_files(self, src: Path) -> list[Path]:
         return []  # labels come from the folder names

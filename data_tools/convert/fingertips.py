@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from data_tools.convert.base import ConversionError, Converter
+from data_tools.convert.base import ConversionError, Converter, first_missing
 from handkit.data.schema import STATE_UNKNOWN_VISIBILITY
 from handkit.skeleton import FINGER_TIPS, NUM_HAND_JOINTS
 
@@ -164,6 +164,12 @@ class FingertipSequences(Converter):
 
     def available_splits(self, src: Path) -> list[str]:
         return list(self.splits) if self._sequences(src) else []
+
+    def missing_source(self, src: Path, splits) -> str | None:
+        sequences = self._sequences(src)
+        if not sequences:
+            return f"data/<Seq>/color/ for any Seq of {', '.join(self.sequences)}"
+        return first_missing(src, [str(p.relative_to(src)) for s in sequences for p in self._files(src, s).values()])
 
     def annotation_files(self, src: Path) -> list[Path]:
         return [p for s in self._sequences(src) for p in self._files(src, s).values() if p.is_file()]

@@ -25,7 +25,15 @@ from typing import Any
 import numpy as np
 
 from data_tools.convert import register_converter
-from data_tools.convert.base import ConversionError, Converter, Record, check_finite, image_size, json_kind
+from data_tools.convert.base import (
+    ConversionError,
+    Converter,
+    Record,
+    check_finite,
+    first_missing,
+    image_size,
+    json_kind,
+)
 from handkit.data.schema import STATE_UNKNOWN_VISIBILITY
 from handkit.skeleton import NUM_HAND_JOINTS
 
@@ -84,6 +92,21 @@ class FreiHAND(Converter):
     dataset = "freihand"
     version = "1"
     splits = ("training", "evaluation")
+    summary = "FreiHAND (ICCV 2019): RGB, 21 keypoints in 3D + MANO, right hands"
+    source = ("https://lmb.informatik.uni-freiburg.de/projects/freihand/ : FreiHAND_pub_v2.zip; the evaluation "
+              "ground truth is FreiHAND_pub_v2_eval.zip, unzipped into the same folder")
+    layout = """\
+<src>/ = FreiHAND_pub_v2/
+  training_K.json                   [N][3][3] px          -> split training
+  training_xyz.json                 [N][21][3] m
+  training_scale.json               [N] m
+  training_mano.json                [N][1][61] (kept raw)
+  training/rgb/<NNNNNNNN>.jpg       id + N * v for the versions gs, hom, sample, auto (those present)
+  training/mask/<NNNNNNNN>.jpg      (optional) the masks of the base ids
+  evaluation_K.json  evaluation_xyz.json  evaluation_scale.json     -> split evaluation
+  evaluation/rgb/<NNNNNNNN>.jpg     (evaluation_xyz.json comes with FreiHAND_pub_v2_eval.zip)
+(training_verts.json and the evaluation release's other files are not read)
+"""
 
     def __init__(self) -> None:
         self._anno: dict[tuple[Path, str], dict[str, Any]] = {}
@@ -96,6 +119,12 @@ class FreiHAND(Converter):
 
     def available_splits(self, src: Path) -> list[str]:
         return [s for s in self.splits if (src / f"{s}_xyz.json").is_file()]
+
+    def missing_source(self, src: Path, splits) -> str | None:
+        if not splits and not self.available_splits(src):
+            return "training_xyz.json (or evaluation_xyz.json of the evaluation release)"
+        return first_missing(src, [p for s in splits or self.available_splits(src)
+                                   for p in [f.name for f in self._files(src, s).values()] + [f"{s}/rgb/"]])
 
     def annotation_files(self, src: Path) -> list[Path]:
         return [p for s in self.splits for p in self._files(src, s).values() if p.is_file()]

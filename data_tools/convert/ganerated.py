@@ -47,6 +47,19 @@ class GANerated(Converter):
     dataset = "ganerated"
     version = "1"
     splits = ("train", "val")
+    summary = "GANerated Hands (CVPR 2018): RGB crops, 21 keypoints in 2D + 3D, left hands"
+    source = ("https://handtracker.mpi-inf.mpg.de/projects/GANeratedHands/GANeratedDataset.htm : "
+              "GANeratedDataset_v3.zip (unzips to GANeratedHands_Release/)")
+    layout = """\
+<src>/ = GANeratedHands_Release/
+  README.txt                        (optional) its sha256 stands for the ~1.3M per-frame files
+  data/noObject/<NNNN>/             and data/withObject/<NNNN>/: one folder per sequence
+    <FFFF>_color_composed.png       the 256x256 crop (its header gives the size)
+    <FFFF>_crop_params.txt          u_off, v_off, s
+    <FFFF>_joint2D.txt              21 x (u, v), crop px
+    <FFFF>_joint_pos_global.txt     21 x (x, y, z), mm, full-frame camera
+(joint_pos.txt is not read; the val split is the folders noObject/0001-0003)
+"""
     #: "<group>/<folder>" held out as the "val" split (Idein's choice; GANerated has no official split).
     val_folders: tuple[str, ...] = ("noObject/0001", "noObject/0002", "noObject/0003")
 
@@ -68,6 +81,16 @@ class GANerated(Converter):
     def available_splits(self, src: Path) -> list[str]:
         present = {self._split(seq) for seq in self._folders(src)}
         return [s for s in self.splits if s in present]
+
+    def missing_source(self, src: Path, splits) -> str | None:
+        if not self._folders(src):
+            return "data/noObject/<NNNN>/ or data/withObject/<NNNN>/ (a sequence folder)"
+        for split in splits or ():
+            if split not in self.available_splits(src):
+                if split == "val":
+                    return "a val folder: " + " or ".join(f"data/{f}/" for f in self.val_folders)
+                return "a train folder: a sequence folder other than the val folders"
+        return None
 
     def annotation_files(self, src: Path) -> list[Path]:
         # ~1.3M per-frame text files: hashing each would swell the manifest; the README stands in.

@@ -56,6 +56,17 @@ class Oxford(Converter):
     dataset = "oxford"
     version = "1"
     splits = ("train", "val", "test")
+    summary = "Oxford Hands (BMVC 2011): rotated hand boxes with L / R sides"
+    source = "https://www.robots.ox.ac.uk/~vgg/data/hands/ : hand_dataset.tar.gz"
+    layout = """\
+<src>/hand_dataset/                     (or --src is hand_dataset/ itself)
+  training_dataset/training_data/       -> split train
+    annotations/<stem>.mat              'boxes': per hand the corners a, b, c, d ([y, x], 1-based) and L / R
+    images/<stem>.jpg                   the image of each annotation file (its header gives the size)
+  validation_dataset/validation_data/   -> split val   (annotations/, images/ as above)
+  test_dataset/test_data/               -> split test  (annotations/, images/ as above)
+(annotations/ may be named new_annotations/ in some copies)
+"""
 
     def _annotation_dir(self, src: Path, split: str) -> Path | None:
         base = _root(src) / SPLIT_DIRS[split]
@@ -63,6 +74,17 @@ class Oxford(Converter):
 
     def available_splits(self, src: Path) -> list[str]:
         return [s for s in self.splits if self._annotation_dir(src, s) is not None]
+
+    def missing_source(self, src: Path, splits) -> str | None:
+        is_root = _root(src) == src and any((src / d.split("/")[0]).is_dir() for d in SPLIT_DIRS.values())
+        prefix = "" if is_root else "hand_dataset/"
+        for split in splits or self.available_splits(src) or ["train"]:
+            base = f"{prefix}{SPLIT_DIRS[split]}/"
+            if self._annotation_dir(src, split) is None:
+                return f"{base}annotations/"
+            if not (src / base / "images").is_dir():
+                return f"{base}images/"
+        return None
 
     def annotation_files(self, src: Path) -> list[Path]:
         listing = self._listing(src, self.available_splits(src))

@@ -36,13 +36,20 @@ import io
 import json
 import pickle
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from PIL import Image
 
 from data_tools.convert import register_converter
-from data_tools.convert.base import ConversionError, Converter, Record, check_finite, image_size
+from data_tools.convert.base import (
+    ConversionError,
+    Converter,
+    Record,
+    check_finite,
+    first_missing,
+    image_size,
+)
 from handkit.data.schema import STATE_OCCLUDED, STATE_VISIBLE
 from handkit.skeleton import NUM_HAND_JOINTS
 
@@ -127,6 +134,22 @@ class RHD(Converter):
     dataset = "rhd"
     version = "1"
     splits = ("training", "evaluation")
+    summary = "RHD (ICCV 2017): rendered RGB-D, both hands, 21 keypoints in 2D + 3D, masks"
+    source = ("https://lmb.informatik.uni-freiburg.de/resources/datasets/RenderedHandposeDataset.en.html : "
+              "RHD_v1-1.zip (unzips to RHD_published_v2/)")
+    layout = """\
+<src>/ = RHD_published_v2/
+  training/                         -> split training
+    anno_training.pickle            sample id -> xyz (42, 3) m, uv_vis (42, 3), K (3, 3)
+    color/<NNNNN>.png               320x320 RGB (its header gives the size)
+    depth/<NNNNN>.png               (optional) depth, RG8-encoded
+    mask/<NNNNN>.png                (optional) person / hand-part labels; boxes come from it when present
+  evaluation/                       -> split evaluation (the same, with anno_evaluation.pickle)
+The pickles are read by an unpickler that admits only numpy arrays and plain values, and refuses any
+other class or function.
+"""
+    option_help: ClassVar[dict[str, str]] = {"hands": "visible (every hand with a visible keypoint) or dominant (only the hand with "
+                            "more mask pixels, as hand3d's reader)"}
 
     #: refuse larger annotation files unread (the published anno_training.pickle is far smaller)
     max_pickle_bytes: int = 1 << 30
@@ -146,6 +169,12 @@ class RHD(Converter):
 
     def available_splits(self, src: Path) -> list[str]:
         return [s for s in self.splits if self._anno_file(src, s).is_file()]
+
+    def missing_source(self, src: Path, splits) -> str | None:
+        if not splits and not self.available_splits(src):
+            return "training/anno_training.pickle (or evaluation/anno_evaluation.pickle)"
+        return first_missing(src, [p for s in splits or self.available_splits(src)
+                                   for p in (f"{s}/anno_{s}.pickle", f"{s}/color/")])
 
     def annotation_files(self, src: Path) -> list[Path]:
         return [self._anno_file(src, s) for s in self.available_splits(src)]

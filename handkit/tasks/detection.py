@@ -114,16 +114,21 @@ class DetectionTask(HandTask):
         self._input_shape = tuple(batch["image"].shape)
         if stage == "test" and len(self._examples) < NUM_EXAMPLES:
             n = NUM_EXAMPLES - len(self._examples)
-            self._draw_examples(batch["image"][:n], {k: v[:n] for k, v in dets.items()})
+            self._draw_examples(batch["image"][:n], {k: v[:n] for k, v in dets.items()},
+                                batch["boxes"][:n].cpu().numpy(), batch["sides"][:n].cpu().numpy(), valid[:n])
 
-    def _draw_examples(self, images: torch.Tensor, dets: dict[str, np.ndarray]) -> None:
-        """Detections ``dets`` (numpy, input px) with side labels drawn on the network's input images."""
+    def _draw_examples(self, images: torch.Tensor, dets: dict[str, np.ndarray], gt_boxes: np.ndarray,
+                       gt_sides: np.ndarray, gt_valid: np.ndarray) -> None:
+        """Detections ``dets`` (numpy, input px) with side labels, and the ground-truth boxes
+        ``gt_boxes`` (B, M, 4) input px with sides ``gt_sides`` (B, M) where ``gt_valid`` (B, M),
+        drawn on the network's input images with a legend (:func:`handkit.viz.draw_detections`)."""
         rgb = images.permute(0, 2, 3, 1).float().cpu().numpy() * IMAGENET_STD + IMAGENET_MEAN
         rgb = (rgb * 255).clip(0, 255).astype(np.uint8)
         for b in range(len(rgb)):
             hand_points = dets["hand_points"][b] if "hand_points" in dets else None
             self._examples.append(draw_detections(rgb[b], dets["boxes"][b], dets["scores"][b], dets["sides"][b],
-                                                  self.metric_args["figure_score"], hand_points))
+                                                  self.metric_args["figure_score"], hand_points,
+                                                  gt_boxes[b][gt_valid[b]], gt_sides[b][gt_valid[b]]))
 
     def finish_evaluation(self, stage: str) -> None:
         ev = self._evaluators.pop(stage, None)
