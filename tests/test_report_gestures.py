@@ -1,13 +1,16 @@
 """``handkit-report gestures`` on hand-built gesture metrics files (no training): paper B Tables VI-VII
 beside ours, leave-one-subject-out groups, runs never averaged across data or class sets, skipped runs,
-per-class table and confusion PNGs."""
+per-class table and confusion PNGs, runs over seeds (mean ± std, n, per-seed CSV values, Welch's test)."""
 
 from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pandas as pd
 import pytest
+import yaml
+from scipy import stats
 
 from handkit.cli.report import main as report_main
 from handkit.metrics.record import write_metrics
@@ -105,7 +108,15 @@ def table_notes(md_path) -> list[str]:
 
 
 def read(path) -> pd.DataFrame:
+    """A CSV as text cells (full precision)."""
     return pd.read_csv(path, dtype=str, keep_default_na=False)
+
+
+def shown(md_path) -> pd.DataFrame:
+    """The Markdown table as shown (formatted text cells)."""
+    lines = [line for line in md_path.read_text().splitlines() if line.startswith("|") and not line.startswith("|:")]
+    rows = [[c.strip() for c in line.strip()[1:-1].split("|")] for line in lines]
+    return pd.DataFrame(rows[1:], columns=rows[0])
 
 
 def paper_b_runs(root) -> dict:
@@ -124,7 +135,7 @@ def test_gestures_report_puts_paper_rows_beside_ours_with_a_loso_group(tmp_path,
     pose_file = runs["pose"] / "metrics.json"
     assert f"warning: skipped {pose_file}: task 'Pose3DTask', not a GestureTask run" in err
 
-    df = read(out / "gestures.csv").set_index(["source", "model", "split"])
+    df = shown(out / "gestures.md").set_index(["source", "model", "split"])
     paper = df.loc["paper B Table VI"]
     assert paper["paper: accuracy %"].tolist() == ["93.6", "87.9", "95.1"]
     assert paper["paper: frames/s (2x TITAN RTX)"].tolist() == ["681", "681", "603"]
@@ -145,9 +156,15 @@ def test_gestures_report_puts_paper_rows_beside_ours_with_a_loso_group(tmp_path,
     assert [loso[f"ours: accuracy % (test split), held-out subject {s}"] for s in LOSO] == ["90.0", "80.0", "70.0", "60.0", "85.0"]
     assert loso["ours: RGB stream of the fused model, accuracy %"] == "72.0"  # mean of acc - 0.05
     assert len(ours) == 4  # rgb, depth, fused, one LOSO row
+    csv = read(out / "gestures.csv").set_index(["source", "model", "split"]).loc["ours"]  # numbers at full precision
+    assert float(csv.loc[("RGB-EfficientNet", split), acc]) == pytest.approx(61.23)
+    assert csv.loc[("RGB-EfficientNet", split), fps] == "240.2"
+    assert float(csv.loc[("HandClasNet", split), acc]) == pytest.approx(100 * 0.6840391159057617, abs=1e-12)
+    assert "runs (seeds)" not in df.columns and not any(c.endswith((" std", " per seed")) for c in csv.columns)
 
     md = (out / "gestures.md").read_text()
     notes = table_notes(out / "gestures.md")
+    assert any(n.startswith("one run per row (n=1): no seed spread is shown") for n in notes)
     assert any(n.startswith(f"skipped 1 of 9 metrics file(s): `{pose_file}` (task 'Pose3DTask'") for n in notes)
     assert any("on 2 CPU thread(s)" in n and "do not compare" in n for n in notes)
     assert any(n.startswith("paper (paper B Table VI): fingerspelling5") and "synth_presets (12 classes)" in n
@@ -159,7 +176,7 @@ def test_gestures_report_puts_paper_rows_beside_ours_with_a_loso_group(tmp_path,
     assert "pose" not in {p.stem for p in out.glob("gestures_confusion_*.png")}
     assert (out / "gestures.tex").read_text().count("TITAN RTX") >= 3
 
-    sota = read(out / "gestures_sota.csv")
+    sota = shown(out / "gestures_sota.md")
     paper_col = "paper B Table VII: average accuracy % (fingerspelling5)"
     assert dict(zip(sota["method"][:5], sota[paper_col][:5])) == {
         "Wenjin Tao [35]": "92.7", "Qing Gao [34]": "93.3", "Yong Hu [37]": "93.6", "Shih-Hung Yang [38]": "94.1",
@@ -169,7 +186,7 @@ def test_gestures_report_puts_paper_rows_beside_ours_with_a_loso_group(tmp_path,
     assert sorted(mine[acc]) == ["68.4", "77.0"] and set(mine[paper_col]) == {""}
     assert "leave-one-subject-out, 5 folds (A, B, C, D, E)" in mine["split"].tolist()
 
-    per_class = read(out / "gestures_per_class.csv").set_index("class")
+    per_class = shown(out / "gestures_per_class.md").set_index("class")
     assert per_class.index.tolist() == CLASSES
     assert per_class.loc["Y", "fused (HandClasNet): accuracy %"] == "100.0"
     assert per_class.loc["1", "fused (HandClasNet): accuracy %"] == "41.9"
@@ -192,7 +209,7 @@ def test_runs_on_other_data_class_sets_or_repeated_subjects_are_not_averaged(tmp
     })
     out = tmp_path / "out"
     gesture_tables(collect_runs([tmp_path / "runs"]), out)
-    ours = read(out / "gestures.csv")
+    ours = shown(out / "gestures.md")
     ours = ours[ours["source"] == "ours"].set_index(["data", "classes", "split"])
     acc = "ours: accuracy % (test split)"
     x, y = "synth_gestures_96_n3000_s0_tilt30 (synthetic)", ("synth_presets (12 classes)", "letters (12 classes)")
@@ -203,11 +220,107 @@ def test_runs_on_other_data_class_sets_or_repeated_subjects_are_not_averaged(tmp
     assert len(ours) == 4
     notes = table_notes(out / "gestures.md")
     assert any(n.startswith("protocols differ between rows") and '"classes": "letters"' in n for n in notes)
-    per_class = read(out / "gestures_per_class.csv").set_index("class")
+    per_class = shown(out / "gestures_per_class.md").set_index("class")
     assert per_class.index.tolist() == CLASSES + letters  # one row per label, never merged across class sets
     assert per_class.loc["5", "y/B (HandClasNet): support"] == ""  # not in that class set
     assert per_class.loc["a", "y/B (HandClasNet): accuracy %"] == ""  # no test sample of "a"
     assert per_class.loc["a", "y/B (HandClasNet): support"] == "0"
+
+
+def seeded(rec: dict, seed: int) -> dict:
+    """``rec`` as handkit-train records a run of ``seed``."""
+    rec["reproducibility"] = {"seed": seed, "torch_threads": 2, "deterministic": False}
+    return rec
+
+
+def test_gesture_tables_over_three_seeds_report_mean_std_n_and_the_welch_test(tmp_path, monkeypatch):
+    variants = {"rgb": (("rgb",), (0.60, 0.61, 0.62)), "depth": (("depth",), (0.63, 0.59, 0.61)),
+                "fused": (("rgb", "depth"), (0.70, 0.71, 0.69))}
+    records = {f"{name}_s{seed}": seeded(gesture_record(streams, acc, fps=100.0 + seed), seed)
+               for name, (streams, accs) in variants.items() for seed, acc in enumerate(accs)}
+    lone = seeded(gesture_record(("depth",), 0.65), 0)
+    lone["summary"]["model"]["drop_rate"] = 0.3  # another setting: its own row, one seed
+    folds = {"A": (0.90, 0.80, 0.85), "B": (0.70, 0.60, 0.65)}  # per seed, the LOSO mean: 80, 70, 75
+    runs = write_runs(tmp_path / "runs", {**records, "lone": lone, **{
+        f"loso/{subject}_s{seed}": gesture_record(acc=acc, subject=subject)
+        for subject, accs in folds.items() for seed, acc in enumerate(accs)}})
+    for subject in folds:  # the LOSO runs' seeds come from their config.yaml (as handkit-train -m writes it)
+        for seed in range(3):
+            folder = runs[f"loso/{subject}_s{seed}"]
+            (folder / "config.yaml").write_text(yaml.safe_dump({
+                "seed": seed, "paths": {"output_dir": str(folder)},
+                "data": {"subject_split": {"test": [subject], "val": None}}}))
+    drawn = []  # the confusion PNGs are tested above; here only counted
+    monkeypatch.setattr("handkit.reports.gestures.plot_confusion",
+                        lambda confusion, labels, out, title, force=False: drawn.append(out) or out)
+    out = tmp_path / "out"
+    gesture_tables(collect_runs([tmp_path / "runs"]), out)
+
+    table = shown(out / "gestures.md")
+    ours = table[table["source"] == "ours"].set_index(["model", "split"])
+    acc, vs, split = "ours: accuracy % (test split)", "vs baseline: accuracy %", "the dataset's split column"
+    assert len(ours) == 5  # rgb, depth, the lone depth run, fused, one LOSO row
+    rgb, fused = ours.loc[("RGB-EfficientNet", split)], ours.loc[("HandClasNet", split)]
+    assert rgb[[acc, "runs (seeds)", vs]].tolist() == ["61.0 ± 1.0", "3 (seeds 0, 1, 2)", "baseline"]
+    p_fused = stats.ttest_ind([70, 71, 69], [60, 61, 62], equal_var=False).pvalue
+    assert fused[acc] == "70.0 ± 1.0" and p_fused < 0.05
+    assert fused[vs] == f"+9.0; p={p_fused:.2g} < 0.05: exceeds the seed spread (better)"
+    assert fused["ours: frames/s (batch 1, eager PyTorch)"] == "101 ± 1"
+    depth = ours.loc[("Depth-EfficientNet", split)]  # the 3-seed row and the lone drop_rate=0.3 row
+    assert depth[acc].tolist() == ["61.0 ± 2.0", "65.0"]
+    assert depth[vs].tolist() == ["+0.0; p=1 >= 0.05: within the seed spread", "+4.0; n=1, no spread"]
+    assert depth["runs (seeds)"].tolist() == ["3 (seeds 0, 1, 2)", "1 (seed 0)"]
+    loso = ours.loc[("HandClasNet", "leave-one-subject-out, 2 folds (A, B)")]  # folds are not seeds
+    assert loso[[acc, "folds", "runs (seeds)", vs]].tolist() == ["75.0 ± 5.0", "2", "3 (seeds 0, 1, 2)", "baseline"]
+    assert [loso[f"{acc}, held-out subject {s}"] for s in folds] == ["85.0 ± 5.0", "65.0 ± 5.0"]
+
+    csv = read(out / "gestures.csv")
+    csv = csv[csv["source"] == "ours"].set_index(["model", "split"])
+    depth_csv = csv.loc[("Depth-EfficientNet", split)].iloc[0]
+    assert float(depth_csv[acc]) == pytest.approx(61.0)
+    assert float(depth_csv[f"{acc} std"]) == pytest.approx(100 * np.std([0.63, 0.59, 0.61], ddof=1))
+    assert [float(v) for v in depth_csv[f"{acc} per seed"].split(";")] == pytest.approx([63.0, 59.0, 61.0])
+    loso_csv = csv.loc[("HandClasNet", "leave-one-subject-out, 2 folds (A, B)")]
+    assert [float(v) for v in loso_csv[f"{acc} per seed"].split(";")] == pytest.approx([80.0, 70.0, 75.0])
+    assert float(loso_csv[f"{acc} std"]) == pytest.approx(5.0)
+    notes = table_notes(out / "gestures.md")
+    assert any("Welch's t-test (scipy.stats.ttest_ind, equal_var=False, two-sided)" in n and "p < 0.05" in n
+               and "(n = 1/3 per row" in n for n in notes)
+    assert any(n.startswith("baseline rows of `vs baseline: accuracy %`") and "RGB-EfficientNet on synth_gestures"
+               in n and "HandClasNet on synth_gestures_96_n3000_s0_tilt30 (synthetic), synth_presets (12 classes), "
+               "leave-one-subject-out, 2 folds (A, B)" in n for n in notes)
+
+    sota = shown(out / "gestures_sota.md")
+    assert sota[sota["source"] == "ours"][[acc, "runs (seeds)"]].values.tolist() == [
+        ["75.0 ± 5.0", "3 (seeds 0, 1, 2)"], ["70.0 ± 1.0", "3 (seeds 0, 1, 2)"]]
+    per_class = shown(out / "gestures_per_class.md").set_index("class")
+    name = "fused_s0 and 2 more seed(s) (HandClasNet)"
+    assert per_class.loc["Y", f"{name}: accuracy %"] == "100.0 ± 0.0" and per_class.loc["Y", f"{name}: support"] == "16"
+    assert "lone (Depth-EfficientNet): accuracy %" in per_class.columns
+    assert len(set(drawn)) == 16  # still one confusion matrix per run
+
+
+def test_teleop_gesture_runs_over_seeds(tmp_path):
+    runs = {f"scripted_s{seed}": teleop_record("scripted") for seed in range(3)}
+    runs |= {f"cl_s{seed}": teleop_record("closed_loop") for seed in range(3)}
+    for seed, (name, rec) in enumerate(sorted(runs.items())):
+        rec["summary"]["seed"] = seed % 3
+        rec["metrics"]["gesture_accuracy"] = ((0.70, 0.72, 0.71) if name.startswith("cl") else (1.0, 0.99, 0.98))[seed % 3]
+    write_runs(tmp_path / "runs", runs)
+    out = tmp_path / "out"
+    gesture_tables(collect_runs([tmp_path / "runs"]), out)
+    df = shown(out / "gestures_teleop.md").set_index("gesture")
+    s, c = "scripted", "closed_loop (cls_hc2)"
+    assert df.loc["pooled", [f"{s}: {ACC}", f"{c}: {ACC}"]].tolist() == ["99.0 ± 1.0", "71.0 ± 1.0"]
+    assert df.loc["C", f"{c}: {ACT}"] == "0.164 ± 0.000"
+    notes = table_notes(out / "gestures_teleop.md")
+    p = stats.ttest_ind([70, 72, 71], [100, 99, 98], equal_var=False).pvalue
+    assert any(n.startswith("seeds: teleop runs equal in every recorded setting but the seed")
+               and f"{s}: 3 (seeds 0, 1, 2), baseline" in n
+               and f"{c}: 3 (seeds 0, 1, 2), -28.0; p={p:.2g} < 0.05: exceeds the seed spread (worse)" in n
+               for n in notes)
+    csv = read(out / "gestures_teleop.csv").set_index("gesture")
+    assert [float(v) for v in csv.loc["pooled", f"{c}: {ACC} per seed"].split(";")] == pytest.approx([70, 72, 71])
 
 
 def test_no_gesture_run_is_a_clear_error(tmp_path, capsys):
@@ -308,7 +421,7 @@ def test_teleop_gesture_runs_give_the_table_viii_gestures_row(tmp_path, capsys):
     assert any(n == "teleop runs of the gestures scenario: in gestures_teleop.md"
                for n in table_notes(out / "gestures.md"))
 
-    df = read(out / "gestures_teleop.csv")
+    df = shown(out / "gestures_teleop.md")
     s, c = "scripted", "closed_loop (cls_hc2)"
     assert df.columns.tolist() == ["source", "gesture", "meaning", f"{s}: {ACC}", f"{s}: {CMD}", f"{s}: {ACT}",
                                    f"{c}: {ACC}", f"{c}: {CMD}", f"{c}: {ACT}", "paper: detection mAP %",
@@ -338,6 +451,9 @@ def test_teleop_gesture_runs_give_the_table_viii_gestures_row(tmp_path, capsys):
                and "TCP vs command mean 0.30 mm, TCP vs pilot path mean 0.29 mm" in n for n in notes)
     assert any("the classifier's class set is larger than Table II's 7 gestures" in n for n in notes)
     assert not any(n.startswith("skipped") for n in notes)
+    assert any(n.startswith("one run per column (n=1): no seed spread") for n in notes)
+    csv = read(out / "gestures_teleop.csv").set_index("gesture")
+    assert csv.loc["C", f"{s}: {ACT}"] == "0.139960646508873" and csv.loc["7 gestures", "paper: delay s"] == "0.68"
 
 
 def test_teleop_runs_of_other_scenarios_are_skipped(tmp_path, capsys):
@@ -351,7 +467,7 @@ def test_teleop_runs_of_other_scenarios_are_skipped(tmp_path, capsys):
     assert f"warning: skipped {circle}: {reason}" in capsys.readouterr().err
     notes = table_notes(out / "gestures_teleop.md")
     assert any(n.startswith("skipped 2 of 3 metrics file(s): ") and f"`{circle}` ({reason})" in n for n in notes)
-    assert read(out / "gestures_teleop.csv").columns[3] == f"scripted: {ACC}"
+    assert shown(out / "gestures_teleop.md").columns[3] == f"scripted: {ACC}"
 
     with pytest.raises(ValueError, match=r"^gestures: no usable GestureTask run among the 1 metrics file\(s\) given "
                                          r"\(nor a teleop run of the gestures scenario\): .*'circle'"):
@@ -365,7 +481,7 @@ def test_a_folder_of_only_teleop_gesture_runs(tmp_path):
     assert report_main(["gestures", str(tmp_path / "runs"), "--out", str(out)]) == 0
     assert sorted(p.name for p in out.glob("gestures*")) == ["gestures_teleop.csv", "gestures_teleop.md",
                                                             "gestures_teleop.tex"]
-    df = read(out / "gestures_teleop.csv")
+    df = shown(out / "gestures_teleop.md")
     assert [c for c in df.columns if c.endswith(ACC)] == [f"scripted [a/tg_scripted]: {ACC}",
                                                          f"scripted [b/tg_scripted]: {ACC}"]
     notes = table_notes(out / "gestures_teleop.md")

@@ -1,14 +1,20 @@
 """Gesture tables from gesture runs' metrics files, paper B's rows beside ours:
 
 - ``gestures``: Table VI (accuracy %, frames/s of RGB-EfficientNet, Depth-EfficientNet and
-  HandClasNet), one row per run or per leave-one-subject-out group of runs,
+  HandClasNet), one row per setting or per leave-one-subject-out group of settings,
 - ``gestures_sota``: Table VII (published fingerspelling5 accuracies) beside our HandClasNet rows,
-- ``gestures_per_class``: per-class accuracy (%) and test support of each run,
+- ``gestures_per_class``: per-class accuracy (%) and test support of each setting,
 - ``gestures_confusion_<run>.png``: each run's confusion matrix,
 - ``gestures_teleop``: from teleop runs of the gestures scenario (semantic mapping), the measured
   analogue of paper B Table VIII's row "Number of hand gestures 7": per Table II gesture the
-  gesture accuracy and the commanded / achieved posture errors of each run, a pooled row, the
+  gesture accuracy and the commanded / achieved posture errors of each setting, a pooled row, the
   paper's row.
+
+Seeds (:mod:`handkit.reports.seeds`): runs equal in every recorded setting but the seed are one
+setting (a *fold*); its numbers are :class:`~handkit.reports.seeds.Stat` cells (mean ± std over the
+seeds, each run's value in the CSV), formatted per kind (:mod:`handkit.reports.formats`) only when
+written. Folds holding out different subjects are not seeds: a leave-one-subject-out row's value
+per seed is the mean over its folds, and its spread is over the seeds.
 """
 
 from __future__ import annotations
@@ -17,13 +23,14 @@ import json
 import math
 import os
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 import yaml
 
+from handkit.reports.formats import format_number
 from handkit.reports.paper_numbers import (
     GESTURE_PAPER_SETUP,
     GESTURE_PER_CLASS_B,
@@ -32,6 +39,17 @@ from handkit.reports.paper_numbers import (
     TELEOP_GESTURES_B8,
 )
 from handkit.reports.plots import plot_confusion
+from handkit.reports.seeds import (
+    RULE,
+    SEEDS_COL,
+    Stat,
+    group_runs,
+    run_seed,
+    run_settings,
+    seeds_label,
+    spread_columns,
+    versus_baseline,
+)
 from handkit.reports.tables import (
     PROTOCOL_DISPLAY_KEYS,
     ordering_note,
@@ -56,7 +74,14 @@ CURVE_KEYS = ("classes", "per_class_accuracy", "support", "confusion")
 _RESULT_KEYS = ("global_step", "fit_seconds", "parameters")
 #: data settings that change no number (``root`` is the record's ``dataset``)
 _LOADER_KEYS = ("root", "num_workers", "cache_images")
+#: the config.yaml setting naming a fold's held-out subjects (not compared between the folds of a row)
+_CONFIG_TEST_SUBJECTS = "config.data.subject_split.test"
 PAPER_SOURCE = "paper B Table VI"
+
+#: one setting: its runs over seeds, ordered by seed (:func:`handkit.reports.seeds.group_runs`)
+Fold = list[dict[str, Any]]
+#: one of our rows: its folds (one, or one per held-out subject of a leave-one-subject-out row)
+Row = list[Fold]
 
 
 def _data(rec: dict[str, Any]) -> dict[str, Any]:
@@ -104,24 +129,41 @@ def _settings(rec: dict[str, Any]) -> str:
     return json.dumps(key, sort_keys=True, default=str)
 
 
-def _row_groups(runs: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
-    """Our rows: each run alone, except runs holding out one subject each that agree in every other
-    setting (:func:`_settings`): those form leave-one-subject-out groups (a held-out subject met
-    twice starts another group)."""
-    rows: list[list[dict[str, Any]]] = []
-    folds: dict[str, list[list[dict[str, Any]]]] = {}
-    for rec in runs:
-        subjects = _test_subjects(rec)
+def _fold_key(fold: Fold) -> str:
+    """What the folds of one leave-one-subject-out row share: :func:`_settings`, the ``config.yaml``
+    settings (:func:`handkit.reports.seeds.run_settings`) but the held-out subjects, and the seeds run."""
+    config = {k: v for k, v in run_settings(fold[0]).items()
+              if k.startswith("config.") and k != _CONFIG_TEST_SUBJECTS}
+    return json.dumps([_settings(fold[0]), config, [run_seed(r) for r in fold]], sort_keys=True)
+
+
+def _held_out(row: Row) -> list[str]:
+    """The held-out subject of each fold of a leave-one-subject-out row."""
+    return [_test_subjects(f[0])[0] for f in row]
+
+
+def _is_loso(row: Row) -> bool:
+    return len(_test_subjects(row[0][0]) or []) == 1
+
+
+def _row_groups(folds: list[Fold]) -> list[Row]:
+    """Our rows: each fold alone, except folds holding out one subject each that agree in every other
+    setting and ran the same seeds (:func:`_fold_key`): those form leave-one-subject-out rows (a
+    held-out subject met twice starts another row)."""
+    rows: list[Row] = []
+    sets: dict[str, list[Row]] = {}
+    for fold in folds:
+        subjects = _test_subjects(fold[0])
         if subjects is None or len(subjects) != 1:
-            rows.append([rec])
+            rows.append([fold])
             continue
-        sets = folds.setdefault(_settings(rec), [])
-        group = next((g for g in sets if subjects[0] not in {_test_subjects(r)[0] for r in g}), None)
-        if group is None:
-            group = []
-            sets.append(group)
-            rows.append(group)
-        group.append(rec)
+        candidates = sets.setdefault(_fold_key(fold), [])
+        row = next((r for r in candidates if subjects[0] not in _held_out(r)), None)
+        if row is None:
+            row = []
+            candidates.append(row)
+            rows.append(row)
+        row.append(fold)
     return rows
 
 
@@ -154,14 +196,24 @@ def _mean(values: Iterable[Any]) -> float | None:
     return sum(vals) / len(vals) if vals else None
 
 
-def _fps(v: float | None) -> str | None:
-    """Frames/s with no decimal."""
-    return None if v is None else f"{v:.0f}"
+def _over_seeds(row: Row, get: Callable[[dict[str, Any]], Any], scale: float = 1.0) -> Stat | None:
+    """``scale * get(run)`` of the row per seed (with several folds: the mean over its folds of that
+    seed's runs) as a :class:`Stat`; None when no run has the number."""
+    values = []
+    for j in range(len(row[0])):
+        v = _mean(get(f[j]) for f in row)
+        values.append(None if v is None else scale * v)
+    cell = Stat(tuple(values), tuple(run_seed(r) for r in row[0]))
+    return cell if cell.n else None
+
+
+def _metric(stage: str, name: str) -> Callable[[dict[str, Any]], Any]:
+    return lambda r: r["metrics"][stage].get(name)
 
 
 def _pct(v: float | None) -> str | None:
-    """A fraction as a percentage with 1 decimal."""
-    return None if v is None or not math.isfinite(float(v)) else f"{100 * float(v):.1f}"
+    """A fraction as a percentage with 1 decimal (notes text)."""
+    return None if v is None or not math.isfinite(float(v)) else format_number(100 * float(v), "pct")
 
 
 def _span(values: list[Any]) -> str | None:
@@ -187,31 +239,38 @@ def _input_label(rec: dict[str, Any]) -> str:
     return f"{size}x{size}"
 
 
-def _split_label(group: list[dict[str, Any]]) -> str:
-    """How the row's runs were split into training and test data."""
-    subjects = _test_subjects(group[0])
+def _split_label(folds: list[dict[str, Any]]) -> str:
+    """How a row was split into training and test data (``folds``: one run of each of its folds)."""
+    subjects = _test_subjects(folds[0])
     if subjects is None:
         return "the dataset's split column"
-    val = (_data(group[0]).get("subject_split") or {}).get("val")
+    val = (_data(folds[0]).get("subject_split") or {}).get("val")
     tail = f"; val subjects {', '.join(map(str, val))}" if val else ""
     if len(subjects) != 1:
         return f"test subjects {', '.join(subjects)}{tail}"
-    if len(group) == 1:
+    if len(folds) == 1:
         return f"held-out subject {subjects[0]}{tail}"
-    held = ", ".join(_test_subjects(r)[0] for r in group)
-    return f"leave-one-subject-out, {len(group)} folds ({held}){tail}"
+    held = ", ".join(_test_subjects(r)[0] for r in folds)
+    return f"leave-one-subject-out, {len(folds)} folds ({held}){tail}"
 
 
-def _threads(group: list[dict[str, Any]]) -> list[int]:
-    return sorted({int(s["threads"]) for r in group if (s := r.get("speed") or {}).get("threads") is not None})
+def _row_split(row: Row) -> str:
+    return _split_label([f[0] for f in row])
+
+
+def _threads(runs: list[dict[str, Any]]) -> list[int]:
+    return sorted({int(s["threads"]) for r in runs if (s := r.get("speed") or {}).get("threads") is not None})
+
+
+def _protocol_key(rec: dict[str, Any]) -> str:
+    return json.dumps({k: v for k, v in rec["protocol"].items() if k not in PROTOCOL_DISPLAY_KEYS}, sort_keys=True)
 
 
 def _protocol_notes(runs: list[dict[str, Any]]) -> list[str]:
     """One protocol line when every run shares the protocol, else the runs under each one."""
     holders: dict[str, list[str]] = {}
     for r in runs:
-        key = json.dumps({k: v for k, v in r["protocol"].items() if k not in PROTOCOL_DISPLAY_KEYS}, sort_keys=True)
-        holders.setdefault(key, []).append(f"`{r['run_dir']}`")
+        holders.setdefault(_protocol_key(r), []).append(f"`{r['run_dir']}`")
     if len(holders) == 1:
         return [protocol_note(runs)]
     return ["protocols differ between rows (record[\"protocol\"] without its label): "
@@ -219,10 +278,9 @@ def _protocol_notes(runs: list[dict[str, Any]]) -> list[str]:
             + "; rows under different protocols are never averaged and do not compare."]
 
 
-def _extremes(curves: dict[str, Any]) -> str:
-    """``highest 100.0 % (Y), lowest 41.9 % (1)`` of a run's per-class accuracies."""
-    vals = {c: round(100 * v, 1) for c, v in zip(curves["classes"], curves["per_class_accuracy"])
-            if v is not None and math.isfinite(float(v))}
+def _extremes(classes: list[str], accuracy: list[Stat | None]) -> str:
+    """``highest 100.0 % (Y), lowest 41.9 % (1)`` of per-class accuracies (%, means over seeds)."""
+    vals = {c: round(a.mean, 1) for c, a in zip(classes, accuracy) if a is not None}
     if not vals:
         return "no class with a test sample"
     hi, lo = max(vals.values()), min(vals.values())
@@ -230,49 +288,61 @@ def _extremes(curves: dict[str, Any]) -> str:
             f"lowest {lo:.1f} % ({', '.join(c for c, v in vals.items() if v == lo)})")
 
 
-def _stage_mean(group: list[dict[str, Any]], stage: str, name: str) -> float | None:
-    """Mean of metric ``name`` over the row's runs (its folds)."""
-    return _mean(r["metrics"][stage].get(name) for r in group)
-
-
 def _listing(values: Iterable[Any]) -> str:
     return ", ".join(sorted({str(v) for v in values}))
 
 
-def _table_b6(groups: list[list[dict[str, Any]]], stage: str) -> tuple[pd.DataFrame, list[str]]:
-    """Table VI: the paper's rows, then one row per group of ours; and the notes saying what differs."""
+def _baselines(rows: list[Row]) -> list[int]:
+    """Per row, the index of its baseline row: the first row on the same data, class set, split and protocol."""
+    keys = [json.dumps([_data_label(r[0][0]), _classes_label(r[0][0]), _row_split(r), _protocol_key(r[0][0])])
+            for r in rows]
+    return [keys.index(k) for k in keys]
+
+
+def _table_b6(rows_ours: list[Row], stage: str) -> tuple[pd.DataFrame, list[str], dict[str, str]]:
+    """Table VI: the paper's rows, then one row of ours per setting; the notes saying what differs;
+    the columns' number formats."""
     setup = GESTURE_PAPER_SETUP
     paper_acc, paper_fps = "paper: accuracy %", f"paper: frames/s ({setup['device']})"
     ours_acc, ours_f1 = f"ours: accuracy % ({stage} split)", f"ours: macro F1 % ({stage} split)"
     stream_acc = {s: f"ours: {name} stream of the fused model, accuracy %" for s, name in (("rgb", "RGB"),
                                                                                            ("depth", "depth"))}
     ours_fps = "ours: frames/s (batch 1, eager PyTorch)"
-    subjects = sorted({_test_subjects(r)[0] for g in groups if len(_test_subjects(g[0]) or []) == 1 for r in g})
+    subjects = sorted({s for row in rows_ours if _is_loso(row) for s in _held_out(row)})
     held = {s: f"ours: accuracy % ({stage} split), held-out subject {s}" for s in subjects}
-    rows = [{"source": PAPER_SOURCE, "model": name, "data": setup["data"], "classes": setup["classes"],
-             "split": setup["split"], "backbone": setup["backbone"], "input size": setup["input_size"],
-             paper_acc: f"{acc:.1f}", paper_fps: f"{fps:.0f}", "timed on": setup["device"]}
-            for name, (acc, fps) in GESTURE_TABLE_B6.items()]
-    for g in groups:
-        first, threads = g[0], _threads(g)
-        one_subject = len(_test_subjects(first) or []) == 1
-        rows.append({
+    rows: list[dict[str, Any]] = [
+        {"source": PAPER_SOURCE, "model": name, "data": setup["data"], "classes": setup["classes"],
+         "split": setup["split"], "backbone": setup["backbone"], "input size": setup["input_size"],
+         paper_acc: acc, paper_fps: fps, "timed on": setup["device"]}
+        for name, (acc, fps) in GESTURE_TABLE_B6.items()]
+    mine = []
+    for row in rows_ours:
+        first, row_runs = row[0][0], [r for f in row for r in f]
+        threads = _threads(row_runs)
+        mine.append({
             "source": "ours", "model": _model_label(first), "experiment": first["experiment"],
-            "data": _data_label(first), "classes": _classes_label(first), "split": _split_label(g),
-            "folds": str(len(g)) if one_subject else None, "backbone": _model(first).get("backbone"),
-            "input size": _input_label(first), ours_acc: _pct(_stage_mean(g, stage, "accuracy")),
-            ours_f1: _pct(_stage_mean(g, stage, "macro_f1")),
-            **{col: _pct(_stage_mean(g, stage, f"accuracy_{s}")) for s, col in stream_acc.items()},
-            **({held[_test_subjects(r)[0]]: _pct(r["metrics"][stage]["accuracy"]) for r in g} if one_subject else {}),
-            ours_fps: _fps(_mean((r.get("speed") or {}).get("fps_batch1") for r in g)),
+            "data": _data_label(first), "classes": _classes_label(first), "split": _row_split(row),
+            "folds": len(row) if _is_loso(row) else None, "backbone": _model(first).get("backbone"),
+            "input size": _input_label(first), ours_acc: _over_seeds(row, _metric(stage, "accuracy"), 100),
+            ours_f1: _over_seeds(row, _metric(stage, "macro_f1"), 100),
+            **{col: _over_seeds(row, _metric(stage, f"accuracy_{s}"), 100) for s, col in stream_acc.items()},
+            **({held[s]: _over_seeds([f], _metric(stage, "accuracy"), 100) for s, f in zip(_held_out(row), row)}
+               if _is_loso(row) else {}),
+            ours_fps: _over_seeds(row, lambda r: (r.get("speed") or {}).get("fps_batch1")),
             "timed on": f"CPU, {'/'.join(map(str, threads))} thread(s)" if threads else "not timed",
-            "steps": _span([r["summary"].get("global_step") for r in g]),
+            "steps": _span([r["summary"].get("global_step") for r in row_runs]),
         })
-    columns = ["source", "model", "experiment", "data", "classes", "split", "folds", "backbone", "input size",
-               paper_acc, paper_fps, ours_acc, ours_f1, *stream_acc.values(), *held.values(), ours_fps, "timed on",
-               "steps"]
-    runs = [r for g in groups for r in g]
-    threads = sorted({t for g in groups for t in _threads(g)})
+    baselines, vs = _baselines(rows_ours), "vs baseline: accuracy %"
+    cells, seed_lines = spread_columns([row[0] for row in rows_ours], [m[ours_acc] for m in mine], baselines,
+                                       "accuracy %", places=1)
+    for col, values in cells.items():
+        for m, v in zip(mine, values):
+            m[col] = v
+    columns = ["source", "model", "experiment", "data", "classes", "split", "folds", *([SEEDS_COL] if cells else []),
+               "backbone", "input size", paper_acc, paper_fps, ours_acc, *([vs] if cells else []), ours_f1,
+               *stream_acc.values(), *held.values(), ours_fps, "timed on", "steps"]
+    runs = [r for row in rows_ours for f in row for r in f]
+    threads = _threads(runs)
     notes = [
         (f"paper ({PAPER_SOURCE}): {setup['data']} ({setup['classes']}), {setup['split']}, {setup['backbone']} "
          f"streams at {setup['input_size']}, frames/s on {setup['device']} (GPUs). ours: data "
@@ -287,64 +357,116 @@ def _table_b6(groups: list[list[dict[str, Any]]], stage: str) -> tuple[pd.DataFr
          "the classes' F1; 'RGB / depth stream of the fused model': each stream of that one two-stream HandClasNet "
          "scored alone, not a separate single-stream run (those are the RGB- / Depth-EfficientNet rows)."),
         ("leave-one-subject-out rows: runs holding out one subject each whose every other recorded setting (dataset, "
-         "protocol, class set, experiment, model, backbone, input size, data and loss settings) is equal; accuracy, "
-         "macro F1 and frames/s are the means over the folds, the 'held-out subject' columns each fold's accuracy. "
-         "Runs differing in any setting are separate rows and are never averaged."),
+         "protocol, class set, experiment, model, backbone, input size, data and loss settings, config.yaml) is "
+         "equal and that ran the same seeds; accuracy, macro F1 and frames/s are the means over the folds (per seed, "
+         "when there are several: folds are held-out subjects, not seeds, and the spread and the test are over the "
+         "seeds' fold means), the 'held-out subject' columns each fold's accuracy (over its seeds). Runs differing "
+         "in any setting are separate rows and are never averaged."),
         *_protocol_notes(runs),
+        *seed_lines,
     ]
-    for data, classes in dict.fromkeys((_data_label(g[0]), _classes_label(g[0])) for g in groups):
-        same = [g for g in groups if (_data_label(g[0]), _classes_label(g[0])) == (data, classes)]
+    if cells:
+        notes.append(f"baseline rows of `{vs}` (each row is tested against the first of our rows "
+                     "on the same data, class set, split and protocol, in the order RGB-EfficientNet, "
+                     "Depth-EfficientNet, HandClasNet; the difference in percentage points): "
+                     + "; ".join(f"{mine[b]['model']} on {mine[b]['data']}, {mine[b]['classes']}, {mine[b]['split']}"
+                                 for b in dict.fromkeys(baselines)) + ".")
+    for data, classes in dict.fromkeys((m["data"], m["classes"]) for m in mine):
+        same = [m for m in mine if (m["data"], m["classes"]) == (data, classes)]
         notes.append(ordering_note(f"our {stage} accuracy on {data}, {classes}, vs the paper's Table VI accuracy",
-                                   [(_model_label(g[0]), _stage_mean(g, stage, "accuracy"),
-                                     GESTURE_TABLE_B6.get(_model_label(g[0]), (None,))[0]) for g in same]))
-    notes += [f"folds of the {_model_label(g[0])} row '{_split_label(g)}' on {_data_label(g[0])}: "
-              + ", ".join(f"{_test_subjects(r)[0]} `{r['run_dir']}`" for r in g)
-              for g in groups if len(g) > 1]
-    return pd.DataFrame(rows, columns=columns), notes
+                                   [(m["model"], m[ours_acc].mean, GESTURE_TABLE_B6.get(m["model"], (None,))[0])
+                                    for m in same]))
+    notes += [f"folds of the {m['model']} row '{m['split']}' on {m['data']}: "
+              + ", ".join(f"{s} " + ", ".join(f"`{r['run_dir']}`" for r in f) for s, f in zip(_held_out(row), row))
+              for row, m in zip(rows_ours, mine) if len(row) > 1]
+    formats = {paper_acc: "pct", paper_fps: "int", ours_acc: "pct", ours_f1: "pct",
+               **dict.fromkeys([*stream_acc.values(), *held.values()], "pct"), ours_fps: "fps", "folds": "int"}
+    df = pd.DataFrame(rows + mine, columns=columns).astype({"folds": "Int64"})
+    return df, notes, formats
 
 
-def _table_b7(groups: list[list[dict[str, Any]]], stage: str) -> tuple[pd.DataFrame, list[str]]:
-    """Table VII: the paper's rows, then our two-stream (HandClasNet) rows; and the notes."""
+def _table_b7(rows_ours: list[Row], stage: str) -> tuple[pd.DataFrame, list[str], dict[str, str]]:
+    """Table VII: the paper's rows, then our two-stream (HandClasNet) rows; the notes; the number formats."""
     setup = GESTURE_PAPER_SETUP
     paper, ours = f"paper B Table VII: average accuracy % ({setup['data']})", f"ours: accuracy % ({stage} split)"
-    rows = [{"method": name, "source": "paper B Table VII", "data": setup["data"], paper: f"{acc:.1f}"}
-            for name, acc in GESTURE_SOTA_B7.items()]
-    fused = [g for g in groups if _model_label(g[0]) == "HandClasNet"]
-    rows += [{"method": "HandClasNet", "source": "ours", "data": _data_label(g[0]), "classes": _classes_label(g[0]),
-              "split": _split_label(g), "backbone": _model(g[0]).get("backbone"), "input size": _input_label(g[0]),
-              ours: _pct(_stage_mean(g, stage, "accuracy"))} for g in fused]
+    rows: list[dict[str, Any]] = [{"method": name, "source": "paper B Table VII", "data": setup["data"], paper: acc}
+                                  for name, acc in GESTURE_SOTA_B7.items()]
+    fused = [row for row in rows_ours if _model_label(row[0][0]) == "HandClasNet"]
+    seeds = any(len(row[0]) > 1 for row in fused)
+    rows += [{"method": "HandClasNet", "source": "ours", "data": _data_label(row[0][0]),
+              "classes": _classes_label(row[0][0]), "split": _row_split(row),
+              "backbone": _model(row[0][0]).get("backbone"), "input size": _input_label(row[0][0]),
+              ours: _over_seeds(row, _metric(stage, "accuracy"), 100),
+              **({SEEDS_COL: seeds_label(row[0])} if seeds else {})} for row in fused]
     notes = [
         (f"paper: average accuracy on {setup['data']} ({setup['classes']}) as paper B Table VII reports it for each "
          "method; ours: our two-stream HandClasNet rows of gestures.md (the split column says how each was tested; "
          "leave-one-subject-out rows give the mean over the folds), under the protocol below."),
-        *_protocol_notes([r for g in (fused or groups) for r in g]),
+        *_protocol_notes([r for row in (fused or rows_ours) for f in row for r in f]),
         *([] if fused else ["no two-stream (HandClasNet) run among the given runs: only the paper's rows."]),
+        *([(f"seeds: our rows are mean ± sample standard deviation over the seeds in `{SEEDS_COL}` (each run's "
+            "value in the CSV's `... per seed` column); gestures.md tests them against its baseline rows.")]
+          if seeds else []),
     ]
-    columns = ["method", "source", "data", "classes", "split", "backbone", "input size", paper, ours]
-    return pd.DataFrame(rows, columns=columns), notes
+    columns = ["method", "source", "data", "classes", "split", *([SEEDS_COL] if seeds else []), "backbone",
+               "input size", paper, ours]
+    return pd.DataFrame(rows, columns=columns), notes, {paper: "pct", ours: "pct"}
 
 
-def _per_class_table(runs: list[dict[str, Any]], stage: str, ids: dict[str, str]) -> tuple[pd.DataFrame, list[str]]:
-    """Per-class accuracy % and support: one row per class label, two columns per run; and the notes."""
-    classes = list(dict.fromkeys(str(c) for r in runs for c in r["curves"][stage]["classes"]))
-    table: dict[str, list[str | None]] = {"class": classes}
-    for r in runs:
-        c = r["curves"][stage]
-        acc = dict(zip(map(str, c["classes"]), c["per_class_accuracy"]))
-        support = dict(zip(map(str, c["classes"]), c["support"]))
-        name = f"{ids[r['run_dir']]} ({_model_label(r)})"
-        table[f"{name}: accuracy %"] = [_pct(acc.get(k)) for k in classes]
-        table[f"{name}: support"] = [None if k not in support else f"{support[k]:.0f}" for k in classes]
+def _fold_name(fold: Fold, ids: dict[str, str]) -> str:
+    """``fused``; over seeds ``fused_s0 and 2 more seed(s)``."""
+    return ids[fold[0]["run_dir"]] + (f" and {len(fold) - 1} more seed(s)" if len(fold) > 1 else "")
+
+
+def _class_values(rec: dict[str, Any], stage: str, key: str) -> dict[str, Any]:
+    """``{class label: curves[stage][key] of that class}`` of a run (key: per_class_accuracy, support)."""
+    c = rec["curves"][stage]
+    return dict(zip(map(str, c["classes"]), c[key]))
+
+
+def _support(fold: Fold, stage: str, label: str) -> int | Stat | None:
+    """Test samples of class ``label``: the count when the fold's runs agree, else a :class:`Stat` over them."""
+    counts = [_class_values(r, stage, "support").get(label) for r in fold]
+    if all(c is None for c in counts):
+        return None
+    if len(set(counts)) == 1:
+        return int(counts[0])
+    return Stat(tuple(None if c is None else float(c) for c in counts), tuple(run_seed(r) for r in fold))
+
+
+def _per_class_table(folds: list[Fold], stage: str, ids: dict[str, str],
+                     ) -> tuple[pd.DataFrame, list[str], dict[str, str]]:
+    """Per-class accuracy % and support: one row per class label, two columns per setting (mean ± std
+    over its seeds); the notes; the number formats."""
+    classes = list(dict.fromkeys(str(c) for f in folds for r in f for c in r["curves"][stage]["classes"]))
+    table: dict[str, list[Any]] = {"class": classes}
+    formats: dict[str, str] = {}
+    extremes = []
+    for fold in folds:
+        name, model = _fold_name(fold, ids), _model_label(fold[0])
+        acc = [_over_seeds([fold], lambda r, k=k: _class_values(r, stage, "per_class_accuracy").get(k), 100)
+               for k in classes]
+        acc_col, support_col = f"{name} ({model}): accuracy %", f"{name} ({model}): support"
+        table[acc_col] = acc
+        table[support_col] = [_support(fold, stage, k) for k in classes]
+        formats |= {acc_col: "pct", support_col: "int"}
+        own = [str(c) for c in fold[0]["curves"][stage]["classes"]]
+        extremes.append(f"ours {name} ({model}, {_classes_label(fold[0])}): "
+                        f"{_extremes(own, [acc[classes.index(k)] for k in own])}")
     hi, lo = GESTURE_PER_CLASS_B["highest"], GESTURE_PER_CLASS_B["lowest"]
     notes = [
         (f"ours: per-class accuracy (recall of the class, %) and support (samples) on the {stage} split; an empty "
          "accuracy with support 0: no sample of that class; both empty: the class is not in that run's class set."),
         (f"paper B: HandClasNet on {GESTURE_PAPER_SETUP['data']}: highest {hi[0]:.0f} % ({', '.join(hi[1])}), "
          f"lowest {lo[0]:.0f} % ({', '.join(lo[1])})."),
-        *(f"ours {ids[r['run_dir']]} ({_model_label(r)}, {_classes_label(r)}): {_extremes(r['curves'][stage])}"
-          for r in runs),
+        *extremes,
     ]
-    return pd.DataFrame(table), notes
+    if any(len(f) > 1 for f in folds):
+        notes.append("seeds: a setting run with several seeds is one pair of columns ('and N more seed(s)'): "
+                     "mean ± sample standard deviation over its seeds (each run's value in the CSV's `... per seed` "
+                     "columns); the highest / lowest classes are of the means.")
+    return pd.DataFrame(table, dtype=object), notes, formats
+
 
 
 #: the teleop scenario whose runs ``gestures_teleop`` tabulates (other teleop runs: ``handkit-report teleop``)
@@ -427,11 +549,6 @@ def _seconds(settings: dict[str, Any], key: str) -> str:
     return f"{float(value):g} s" if isinstance(value, (int, float)) else "unknown"
 
 
-def _rad(v: float | None) -> str | None:
-    """An angle error in rad with 3 decimals."""
-    return None if v is None or not math.isfinite(float(v)) else f"{float(v):.3f}"
-
-
 def _teleop_note(rec: dict[str, Any], label: str) -> str:
     """One run's notes line: pilot, robot, scenario settings, perception and unknown-gesture counts, tracking."""
     m = rec["metrics"]
@@ -471,13 +588,35 @@ def _teleop_note(rec: dict[str, Any], label: str) -> str:
     return "; ".join(parts) + "."
 
 
-def _teleop_table(runs: list[dict[str, Any]]) -> tuple[pd.DataFrame, list[str]]:
+def _gesture_score(rec: dict[str, Any], gesture: str, name: str) -> float | None:
+    """A teleop run's mean ``name`` over the segments of ``gesture`` (None when it shows no such segment)."""
+    return _mean(_gesture_scores(rec).get(gesture, {}).get(name, []))
+
+
+def _teleop_seed_note(groups: list[Fold], labels: list[str], accuracy: list[Stat | None]) -> str:
+    """The seeds line of ``gestures_teleop``: with repeated runs each column's runs and its pooled gesture
+    accuracy tested against the first column's (:data:`handkit.reports.seeds.RULE`)."""
+    if all(len(g) == 1 for g in groups):
+        return ("one run per column (n=1): no seed spread is shown and no column is tested against another; repeat "
+                "the runs with seed=0,1,2 (handkit-teleop -m ... seed=0,1,2) for mean ± std over seeds.")
+    empty = Stat((), ())
+    tests = "; ".join(f"{lab}: {seeds_label(g)}, "
+                      + versus_baseline(acc or empty, accuracy[0], i == 0, higher_is_better=True, places=1)
+                      for i, (g, lab, acc) in enumerate(zip(groups, labels, accuracy)))
+    return (f"seeds: teleop runs equal in every recorded setting but the seed (metrics record without results + "
+            f"config.yaml without seed and output paths) form one column: its numbers are mean ± sample standard "
+            f"deviation over the runs (each run's value in the CSV's `... per seed` columns). Per column, its runs and "
+            f"its pooled gesture accuracy % against the first column's ({labels[0]}, the baseline; difference in "
+            f"percentage points): {tests}. {RULE}.")
+
+
+def _teleop_table(groups: list[Fold]) -> tuple[pd.DataFrame, list[str], dict[str, str]]:
     """``gestures_teleop``: one row per gesture (Table II's first, in its order), the pooled row and the
-    paper's row; three columns per run; and the notes."""
-    labels = _teleop_labels(runs)
-    scores = [_gesture_scores(r) for r in runs]
-    extra = sorted({g for s in scores for g in s} - set(PAPER_B_POSTURES))
-    gestures = [*PAPER_B_POSTURES, *extra]
+    paper's row; three columns per setting (its runs over seeds: mean ± std); the notes; the number formats."""
+    runs = [r for g in groups for r in g]
+    labels = _teleop_labels([g[0] for g in groups])
+    shown = {g for r in runs for g in _gesture_scores(r)}
+    gestures = [*PAPER_B_POSTURES, *sorted(shown - set(PAPER_B_POSTURES))]
     meanings = {g: p.meaning for g, p in PAPER_B_POSTURES.items()}
     for r in runs:
         for g, posture in ((r.get("mapping") or {}).get("postures") or {}).items():
@@ -486,29 +625,28 @@ def _teleop_table(runs: list[dict[str, Any]]) -> tuple[pd.DataFrame, list[str]]:
     cmd_col = {lab: f"{lab}: commanded posture error rad" for lab in labels}
     act_col = {lab: f"{lab}: achieved posture error rad" for lab in labels}
     paper = {"map": "paper: detection mAP %", "track": "paper: mean tracking error mm", "delay": "paper: delay s"}
-    rows = []
-    for g in gestures:
-        row: dict[str, str | None] = {"source": "ours", "gesture": g, "meaning": meanings.get(g)}
-        for lab, s in zip(labels, scores):
-            row[acc_col[lab]] = _pct(_mean(s.get(g, {}).get("accuracy", [])))
-            row[cmd_col[lab]] = _rad(_mean(s.get(g, {}).get("posture_cmd_err_rad", [])))
-            row[act_col[lab]] = _rad(_mean(s.get(g, {}).get("posture_err_rad", [])))
+    rows: list[dict[str, Any]] = []
+    for gesture in gestures:
+        row: dict[str, Any] = {"source": "ours", "gesture": gesture, "meaning": meanings.get(gesture)}
+        for lab, group in zip(labels, groups):
+            for col, name, scale in ((acc_col, "accuracy", 100), (cmd_col, "posture_cmd_err_rad", 1),
+                                     (act_col, "posture_err_rad", 1)):
+                row[col[lab]] = _over_seeds([group], lambda r, n=name, g=gesture: _gesture_score(r, g, n), scale)
         rows.append(row)
     segments = _span([r["metrics"].get("gesture_segments") for r in runs])
-    pooled: dict[str, str | None] = {"source": "ours", "gesture": "pooled",
-                                     "meaning": f"all segments ({segments or '?'} per run)"}
-    for lab, r in zip(labels, runs):
-        m = r["metrics"]
-        pooled |= {acc_col[lab]: _pct(m.get("gesture_accuracy")), cmd_col[lab]: _rad(m.get("posture_cmd_err_rad")),
-                   act_col[lab]: _rad(m.get("posture_err_rad"))}
+    pooled: dict[str, Any] = {"source": "ours", "gesture": "pooled", "meaning": f"all segments ({segments or '?'} per run)"}
+    for lab, group in zip(labels, groups):
+        for col, name, scale in ((acc_col, "gesture_accuracy", 100), (cmd_col, "posture_cmd_err_rad", 1),
+                                 (act_col, "posture_err_rad", 1)):
+            pooled[col[lab]] = _over_seeds([group], lambda r, n=name: r["metrics"].get(n), scale)
     rows.append(pooled)
     b8 = TELEOP_GESTURES_B8
     rows.append({"source": TELEOP_PAPER_SOURCE, "gesture": f"{b8['gestures']:.0f} gestures", "meaning": "Table II",
-                 paper["map"]: f"{b8['detection_map_pct']:.1f}", paper["track"]: f"{b8['track_mean_mm']:.1f}",
-                 paper["delay"]: f"{b8['latency_ms'] / 1000:.2f}"})
+                 paper["map"]: b8["detection_map_pct"], paper["track"]: b8["track_mean_mm"],
+                 paper["delay"]: b8["latency_ms"] / 1000})
     columns = ["source", "gesture", "meaning",
                *(c for lab in labels for c in (acc_col[lab], cmd_col[lab], act_col[lab])), *paper.values()]
-    repeated = sorted({g for s in scores for g, v in s.items() if len(v.get("accuracy", [])) > 1})
+    repeated = sorted({g for r in runs for g, v in _gesture_scores(r).items() if len(v.get("accuracy", [])) > 1})
     notes = [
         (f"paper ({TELEOP_PAPER_SOURCE}, row \"Number of hand gestures {b8['gestures']:.0f}\"): the paper's real "
          f"system run with the {b8['gestures']:.0f} Table II gestures: detection mAP {b8['detection_map_pct']:.1f} %, "
@@ -530,19 +668,23 @@ def _teleop_table(runs: list[dict[str, Any]]) -> tuple[pd.DataFrame, list[str]]:
          "posture; there the arm keeps its last hand command. Non-zero means the classifier's class set is larger "
          "than Table II's 7 gestures (it can name a gesture the semantic mapping has no posture for); such frames "
          "count as wrong in the gesture accuracy."),
-        *(_teleop_note(r, lab) for r, lab in zip(runs, labels)),
+        *(_teleop_note(r, lab) for g, lab in zip(groups, labels) for r in g),
+        _teleop_seed_note(groups, labels, [pooled[acc_col[lab]] for lab in labels]),
     ]
     if repeated:
         notes.append(f"gestures shown in more than one segment ({', '.join(repeated)}): their rows are the mean over "
                      "those segments.")
-    for r, lab in zip(runs, labels):
-        stored = (r.get("mapping") or {}).get("postures") or {}
-        differ = [g for g, p in PAPER_B_POSTURES.items() if g in stored
-                  and [float(v) for v in (stored[g] or {}).get("hand") or []] != list(p.hand)]
+    for g, lab in zip(groups, labels):
+        stored = (g[0].get("mapping") or {}).get("postures") or {}
+        differ = [k for k, p in PAPER_B_POSTURES.items() if k in stored
+                  and [float(v) for v in (stored[k] or {}).get("hand") or []] != list(p.hand)]
         if differ:
             notes.append(f"{lab}: stored posture(s) of {', '.join(differ)} differ from handkit's Table II postures "
                          "(see its mapping.postures).")
-    return pd.DataFrame(rows, columns=columns), notes
+    formats = {paper["map"]: "pct", paper["track"]: "mm", paper["delay"]: "s",
+               **{acc_col[lab]: "pct" for lab in labels}, **{cmd_col[lab]: "rad" for lab in labels},
+               **{act_col[lab]: "rad" for lab in labels}}
+    return pd.DataFrame(rows, columns=columns), notes, formats
 
 
 def _select(records: list[dict[str, Any]], stage: str) -> tuple[list[dict[str, Any]], list[dict[str, Any]],
@@ -569,11 +711,12 @@ def gesture_tables(records: list[dict[str, Any]], out_dir: Path, stage: str = "t
     """Paper B Tables VI-VII from the gesture runs, and the Table VIII gestures row from teleop runs of the
     gestures scenario (other tasks and scenarios, and runs without ``stage`` metrics or curves, are
     skipped; none left: ``ValueError``): ``gestures`` (accuracy %, macro F1 %, frames/s
-    beside the paper's rows; runs holding out one subject each in otherwise equal settings are one
+    beside the paper's rows; runs equal but for the seed are one row, mean ± std over them, tested
+    against the row's baseline; runs holding out one subject each in otherwise equal settings are one
     leave-one-subject-out row with the mean and each fold's accuracy), ``gestures_sota`` (Table VII
-    beside our HandClasNet rows), ``gestures_per_class`` and ``gestures_confusion_<run>.png`` per run;
-    ``gestures_teleop`` (per gesture, each teleop run's gesture accuracy and posture errors beside the
-    paper's row). Without a GestureTask run only ``gestures_teleop`` is written (its notes say so),
+    beside our HandClasNet rows), ``gestures_per_class`` per setting and ``gestures_confusion_<run>.png``
+    per run; ``gestures_teleop`` (per gesture, each teleop setting's gesture accuracy and posture errors
+    beside the paper's row). Without a GestureTask run only ``gestures_teleop`` is written (its notes say so),
     without a teleop gestures run only the others. ``force``: overwrite report files no handkit tool wrote."""
     total = len(records) + len(getattr(records, "skipped", []))
     runs, teleop, skipped = _select(records, stage)
@@ -589,7 +732,7 @@ def gesture_tables(records: list[dict[str, Any]], out_dir: Path, stage: str = "t
             *skipped_lines, "runs: " + ", ".join(f"`{r['run_dir']}`" for r in runs),
             *([f"teleop runs of the {TELEOP_SCENARIO} scenario: in gestures_teleop.md"] if teleop else [])])
     if teleop:
-        df, notes = _teleop_table(teleop)
+        df, notes, formats = _teleop_table(group_runs(teleop))
         if not runs:
             notes.append("no usable GestureTask run among the given runs: the classification tables (gestures, "
                          "gestures_sota, gestures_per_class: paper B Tables VI-VII) and the confusion matrices "
@@ -597,7 +740,7 @@ def gesture_tables(records: list[dict[str, Any]], out_dir: Path, stage: str = "t
         paths += write_table(df, out_dir, "gestures_teleop",
                              f"Teleoperation with the Table II gestures (paper B Table VIII, {TELEOP_SCENARIO} row)",
                              notes + skipped_lines + ["runs: " + ", ".join(f"`{r['run_dir']}`" for r in teleop)],
-                             force=force)
+                             force=force, formats=formats)
     return paths
 
 
@@ -605,21 +748,24 @@ def _classification_tables(runs: list[dict[str, Any]], stage: str, out_dir: Path
                            tail: list[str]) -> list[Path]:
     """Tables VI-VII, the per-class table and the confusion PNGs of the usable GestureTask runs."""
     order = list(GESTURE_TABLE_B6)
-    groups = sorted(_row_groups(runs), key=lambda g: (order.index(_model_label(g[0])) if _model_label(g[0]) in order
-                                                      else len(order), _data_label(g[0]), _split_label(g)))
+    folds = group_runs(runs)
+    rows = sorted(_row_groups(folds), key=lambda row: (order.index(_model_label(row[0][0]))
+                                                       if _model_label(row[0][0]) in order else len(order),
+                                                       _data_label(row[0][0]), _row_split(row)))
     ids = dict(zip((r["run_dir"] for r in runs), _run_ids(runs)))
     files = {d: f"gestures_confusion_{n}.png" for d, n in zip(ids, _file_names(list(ids.values())))}
 
-    df, notes = _table_b6(groups, stage)
+    df, notes, formats = _table_b6(rows, stage)
     notes.append(f"confusion matrices ({stage} split; rows: true class, colour: fraction of the true class, cells: "
                  "counts): " + ", ".join(f"[{ids[d]}]({files[d]})" for d in ids))
-    paths = write_table(df, out_dir, "gestures", "Gesture classification (paper B Table VI)", notes + tail, force=force)
-    df, notes = _table_b7(groups, stage)
+    paths = write_table(df, out_dir, "gestures", "Gesture classification (paper B Table VI)", notes + tail,
+                        force=force, formats=formats)
+    df, notes, formats = _table_b7(rows, stage)
     paths += write_table(df, out_dir, "gestures_sota", "Comparison with published methods (paper B Table VII)",
-                         notes + tail, force=force)
-    df, notes = _per_class_table(runs, stage, ids)
+                         notes + tail, force=force, formats=formats)
+    df, notes, formats = _per_class_table(folds, stage, ids)
     paths += write_table(df, out_dir, "gestures_per_class", "Per-class gesture accuracy (paper B)", notes + tail,
-                         force=force)
+                         force=force, formats=formats)
     for r in runs:
         c, d = r["curves"][stage], r["run_dir"]
         paths.append(plot_confusion(c["confusion"], [str(x) for x in c["classes"]], out_dir / files[d],

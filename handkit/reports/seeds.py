@@ -216,22 +216,24 @@ def group_labels(groups: Sequence[Sequence[dict[str, Any]]], labels: Sequence[st
     return out
 
 
-def spread_columns(groups: Sequence[Sequence[dict[str, Any]]], tested: Sequence[Stat], baseline: int | None,
-                   what: str, higher_is_better: bool = True, places: int = 3,
-                   ) -> tuple[dict[str, list[str]], list[str]]:
+def spread_columns(groups: Sequence[Sequence[dict[str, Any]]], tested: Sequence[Stat],
+                   baseline: int | Sequence[int | None] | None, what: str, higher_is_better: bool = True,
+                   places: int = 3) -> tuple[dict[str, list[str]], list[str]]:
     """The columns a table of seed groups adds to our rows, and its notes line.
 
     With some group of more than one run: ``runs (seeds)`` and ``vs baseline: <what>`` (per row, the
     difference of ``tested`` to the ``baseline`` group's and whether it exceeds the seed spread,
-    :func:`versus_baseline`); with one run per row: no column, a note saying so.
+    :func:`versus_baseline`; ``baseline`` a list: each row's own baseline index); with one run per row:
+    no column, a note saying so.
     """
     if all(len(g) == 1 for g in groups):
         return {}, [("one run per row (n=1): no seed spread is shown and no row is tested against another; repeat "
                     "the runs with seed=0,1,2 (handkit-train -m ... seed=0,1,2) for mean ± std over seeds.")]
     col = f"vs baseline: {what}"
-    base = tested[baseline] if baseline is not None else None
+    bases = list(baseline) if isinstance(baseline, Sequence) else [baseline] * len(tested)
     cells = {SEEDS_COL: [seeds_label(g) for g in groups],
-             col: [versus_baseline(t, base, i == baseline, higher_is_better, places) for i, t in enumerate(tested)]}
+             col: [versus_baseline(t, None if b is None else tested[b], i == b, higher_is_better, places)
+                   for i, (t, b) in enumerate(zip(tested, bases))]}
     counts = sorted({len(g) for g in groups})
     note = (f"seeds: runs equal in every recorded setting but the seed (metrics record without results + config.yaml "
             f"without seed, output paths and ckpt_path) form one row; its numbers are mean ± sample standard "
