@@ -7,6 +7,7 @@ defaults:
   - capture/settings@_here_
   - paths: default
   - hydra: default
+  - override hydra/help: capture
   - _self_
 
 experiment_name: capture_${backend}

@@ -9,12 +9,14 @@ defaults:
   - data: null           # a data config (e.g. data=synth_crops); default: the run's own data config
   - protocol: as_trained # pose: rhd | rhd_minimal_hand | freihand | do_ed; detection: egohands | oxford; or single keys
   - capture/backends@backends  # per-backend settings, used with backend=...
+  - override hydra/help: eval
   - _self_
 
 ckpt_path: ???           # the checkpoint to evaluate (not with backend=...)
 experiment_name: ${handkit_eval_name:${oc.select:ckpt_path,null},${oc.select:backend,null}}  # the run folder's name
 split: test
 seed: 0
+show_warnings: false     # true: show the library warnings handkit hides as harmless (handkit.cli.common.KNOWN_WARNINGS)
 inference:               # the network's execution path in the test loop (handkit.inference), recorded in metrics.json
   precision: fp32        # fp32 (the scores as trained) | bf16 (weights cast once; fast where the CPU has
                          # AMX / AVX512-BF16) | auto (bf16 there, else fp32); cost of bf16 on trained weights: reports/perf.md

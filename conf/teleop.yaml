@@ -14,6 +14,7 @@ defaults:
   - benchmark: default
   - paths: default
   - hydra: default
+  - override hydra/help: teleop
   - _self_
 
 hydra:

@@ -16,7 +16,8 @@ Rules (CONTRIBUTING.md, "Output rules"):
 - New folders and files get the permissions of the user's umask (not ``mkdtemp``'s 0700).
 - A **run folder** of a Hydra app (train, eval, teleop) is created by Hydra, which writes its own
   ``.hydra/`` and ``*.log`` there first; :func:`claim_run_dir` refuses one that holds anything else
-  not written by handkit, then marks it.
+  not written by handkit, then marks it; :func:`discard_unused_run_dir` removes it again when the run
+  failed before writing anything of its own.
 """
 
 from __future__ import annotations
@@ -147,6 +148,27 @@ def claim_run_dir(path: str | os.PathLike, tool: str) -> Path:
         marker = {"tool": tool, "written": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")}
         (path / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
     return path
+
+
+#: what Hydra writes into a run folder's ``.hydra/`` before the app starts
+HYDRA_RUN_FILES = frozenset({"config.yaml", "hydra.yaml", "overrides.yaml"})
+
+
+def discard_unused_run_dir(path: str | os.PathLike, job_name: str) -> bool:
+    """Remove the run folder ``path`` of a Hydra app run that failed before writing a result: it holds
+    nothing but Hydra's ``.hydra/`` (:data:`HYDRA_RUN_FILES`), the app's ``<job_name>.log`` and
+    :data:`MARKER`. A folder with anything else in it (a result, a user's file) is kept; True when removed."""
+    path = Path(path)
+    if path.is_symlink() or not path.is_dir():
+        return False
+    hydra_dir = path / ".hydra"
+    if not {p.name for p in path.iterdir()} <= {".hydra", f"{job_name}.log", MARKER}:
+        return False
+    if hydra_dir.exists() and (hydra_dir.is_symlink() or not hydra_dir.is_dir()
+                               or not {p.name for p in hydra_dir.iterdir()} <= HYDRA_RUN_FILES):
+        return False
+    shutil.rmtree(path)
+    return True
 
 
 def _ledger(folder: Path) -> dict[str, dict[str, str]]:

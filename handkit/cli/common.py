@@ -1,7 +1,10 @@
-"""Shared pieces of the training and evaluation apps: the trainer, the seed, the metrics record."""
+"""Shared pieces of the training and evaluation apps: the trainer, the seed, the metrics record, and
+the one filter of known-harmless library warnings."""
 
 from __future__ import annotations
 
+import logging
+import warnings
 from typing import Any
 
 import hydra
@@ -59,3 +62,54 @@ def reproducibility(cfg: DictConfig) -> dict[str, Any]:
 def setup_run(cfg: DictConfig) -> None:
     L.seed_everything(cfg.seed, workers=True)
     torch.set_float32_matmul_precision(cfg.get("float32_matmul_precision", "high"))
+
+
+#: Library warnings that say nothing about a handkit run, as (message regex, category), each with why:
+KNOWN_WARNINGS: list[tuple[str, type[Warning]]] = [
+    # Lightning: fewer DataLoader workers than cores. The CPU preset uses 0 on purpose (its images are
+    # cached in memory); data.num_workers is the knob on a bigger machine.
+    (r".*does not have many workers which may be a bottleneck", UserWarning),
+    # Lightning: a run with fewer batches than log_every_n_steps (tiny data, debug=limit / overfit).
+    (r".*is smaller than the logging interval", UserWarning),
+    # albumentations: the evaluation pipeline has no geometric transform for the keypoint processor.
+    (r"Got processor for keypoints, but no transform to process it", UserWarning),
+    # torch deprecates pytree's LeafSpec, which Lightning's own pytree helpers (2.6) still use.
+    (r"`isinstance\(treespec, LeafSpec\)` is deprecated", FutureWarning),
+    # Lightning on trainer.test(ckpt_path=...): handkit-eval loads weights only, no training callbacks.
+    (r"Be aware that when using `ckpt_path`, callbacks used to create the checkpoint", UserWarning),
+    # Lightning's MLflow logger, once per metric and step: MLflow stores pck@20 as pck20 (README, Training).
+    (r"MLFlow only allows '_', '/', '.' and ' ' special characters in metric name", RuntimeWarning),
+]
+#: Library log lines that say nothing about a handkit run: logger name -> message prefixes.
+KNOWN_LOG_LINES: dict[str, tuple[str, ...]] = {
+    # Lightning's LitLogger advert (rank_zero_info; fabric's or pytorch's logger, whichever set it last)
+    "lightning.pytorch.utilities.rank_zero": ("\N{ELECTRIC LIGHT BULB} Tip:",),
+    "lightning.fabric.utilities.rank_zero": ("\N{ELECTRIC LIGHT BULB} Tip:",),
+    # logger=mlflow: each run's own store starts without the experiment, which is then created
+    "lightning.pytorch.loggers.mlflow": ("Experiment with name",),
+}
+
+
+class _DropLines(logging.Filter):
+    def __init__(self, prefixes: tuple[str, ...]):
+        super().__init__()
+        self.prefixes = prefixes
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith(self.prefixes)
+
+
+_FILTERS = {name: _DropLines(prefixes) for name, prefixes in KNOWN_LOG_LINES.items()}
+
+
+def filter_known_warnings(show: bool) -> None:
+    """Hide :data:`KNOWN_WARNINGS` and :data:`KNOWN_LOG_LINES` for this process, or (``show``, the apps'
+    ``show_warnings=true``) leave every warning and log line as the libraries emit them."""
+    for name, line_filter in _FILTERS.items():
+        if show:
+            logging.getLogger(name).removeFilter(line_filter)
+        else:
+            logging.getLogger(name).addFilter(line_filter)
+    if not show:
+        for message, category in KNOWN_WARNINGS:
+            warnings.filterwarnings("ignore", message=message, category=category)

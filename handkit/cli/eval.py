@@ -27,6 +27,7 @@ name, ``method`` / ``label`` saying which method it is, and the backend's settin
 from __future__ import annotations
 
 import json
+import logging
 import math
 from pathlib import Path
 from typing import Any
@@ -36,14 +37,15 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from handkit.checkpoints import run_config_of
-from handkit.cli.common import build_trainer, run_record, setup_run
+from handkit.cli.common import build_trainer, filter_known_warnings, run_record, setup_run
 from handkit.config import CONF_DIR, build, register_resolvers
 from handkit.inference import inference_path
 from handkit.metrics.record import split_stage_metrics, write_metrics
-from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
+from handkit.outputs import claim_run_dir, discard_unused_run_dir, exit_cleanly_on_sigterm
 from handkit.skeleton import NUM_HAND_JOINTS
 
 register_resolvers()
+log = logging.getLogger(__name__)
 
 #: LightningModule class -> the task name protocols declare (``conf/protocol/*.yaml`` ``task:``)
 TASK_OF_MODULE = {"Pose3DTask": "pose3d", "DetectionTask": "detection"}
@@ -104,6 +106,7 @@ def _renamed(stages: dict[str, Any], old: str, new: str) -> dict[str, Any]:
 
 
 def evaluate(cfg: DictConfig) -> dict:
+    filter_known_warnings(bool(cfg.get("show_warnings")))
     if cfg.get("backend") is not None:
         return evaluate_backend_run(cfg)
     if OmegaConf.is_missing(cfg, "ckpt_path") or cfg.get("ckpt_path") is None:
@@ -113,7 +116,7 @@ def evaluate(cfg: DictConfig) -> dict:
     if not ckpt.is_file():
         raise FileNotFoundError(f"{ckpt}: checkpoint not found")
     execution = inference_path(cfg.inference.precision, cfg.inference.channels_last, "inference")
-    claim_run_dir(cfg.paths.output_dir, "handkit-eval")
+    log.info("run folder: %s", claim_run_dir(cfg.paths.output_dir, "handkit-eval"))
     run_cfg = OmegaConf.load(run_config_of(ckpt))
     module = str(run_cfg.task.get("_target_", "")).rpartition(".")[2]
     run_task = TASK_OF_MODULE.get(module, module)
@@ -145,7 +148,7 @@ def evaluate(cfg: DictConfig) -> dict:
     record = run_record(run_cfg, datamodule, task, split_stage_metrics(trainer.callback_metrics), summary)
     record["metrics"] = _renamed(record["metrics"], "test", split)
     record["curves"] = _renamed(record["curves"], "test", split)
-    write_metrics(cfg.paths.output_dir, record)
+    log.info("finished: %s", write_metrics(cfg.paths.output_dir, record))
     return record
 
 
@@ -180,7 +183,7 @@ def evaluate_backend_run(cfg: DictConfig) -> dict:
     split = str(cfg.split)
     dataset_split = _dataset_split(cfg, split)
     opts = _plain(cfg.get("backend_eval")) or {}
-    claim_run_dir(cfg.paths.output_dir, "handkit-eval")
+    log.info("run folder: %s", claim_run_dir(cfg.paths.output_dir, "handkit-eval"))
     root = ensure_dataset(cfg.data.root, _plain(cfg.data.get("synth")))
     _check_split(root, dataset_split)
     backend = create_backend(name, **settings)
@@ -236,14 +239,21 @@ def evaluate_backend_run(cfg: DictConfig) -> dict:
             **summary_extra,
         },
     }
-    write_metrics(cfg.paths.output_dir, record)
+    log.info("finished: %s", write_metrics(cfg.paths.output_dir, record))
     return record
 
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="eval")
 def main(cfg: DictConfig) -> None:
+    """A failed evaluation leaves no run folder behind when it wrote nothing into it
+    (:func:`handkit.outputs.discard_unused_run_dir`)."""
     exit_cleanly_on_sigterm()
-    evaluate(cfg)
+    try:
+        evaluate(cfg)
+    except BaseException:
+        if discard_unused_run_dir(cfg.paths.output_dir, HydraConfig.get().job.name):
+            log.info("removed the unused run folder %s", cfg.paths.output_dir)
+        raise
 
 
 if __name__ == "__main__":
