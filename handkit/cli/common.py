@@ -39,12 +39,14 @@ def reproducibility(cfg: DictConfig) -> dict[str, Any]:
     """What decides whether a rerun gives the same numbers: the seed, the trainer's deterministic mode
     and precision, the data-loading workers, the CPU threads and the library versions. On the CPU in
     fp32 a rerun with the same seed, threads and versions reproduces ``metrics.json`` exactly (README,
-    "Reproducible runs"); bf16 / GPU kernels need ``trainer.deterministic=true``."""
+    Training, "Same seed, same numbers"); for GPU / bf16 kernels ``trainer.deterministic=true``."""
     import platform
 
     import albumentations
     import numpy
     import timm
+
+    import handkit
 
     return {
         "seed": cfg.get("seed"),
@@ -53,9 +55,9 @@ def reproducibility(cfg: DictConfig) -> dict[str, Any]:
         "accelerator": str(cfg.trainer.get("accelerator")),
         "num_workers": cfg.get("data", {}).get("num_workers"),
         "torch_threads": torch.get_num_threads(),
-        "versions": {"python": platform.python_version(), "torch": torch.__version__, "lightning": L.__version__,
-                     "numpy": numpy.__version__, "albumentations": albumentations.__version__,
-                     "timm": timm.__version__},
+        "versions": {"handkit": handkit.__version__, "python": platform.python_version(),
+                     "torch": torch.__version__, "lightning": L.__version__, "numpy": numpy.__version__,
+                     "albumentations": albumentations.__version__, "timm": timm.__version__},
     }
 
 
