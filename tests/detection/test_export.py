@@ -81,6 +81,7 @@ def test_all_detectors_covered():
 def exported(tmp_path_factory) -> dict[str, tuple[nn.Module, Path]]:
     """Each detector (exported from training mode) and its ONNX file at 64x64, k = K."""
     folder = tmp_path_factory.mktemp("onnx")
+    torch.manual_seed(0)  # the weights decide the peaks' spacing: fixed, not whatever earlier tests left
     models = {name: tiny(name, num_classes).train() for name, num_classes in DETECTORS.items()}
     paths = {name: export_onnx(model, folder / f"{name}.onnx", 64, k=K) for name, model in models.items()}
     # no temporaries left over; the folder's output ledger lists the files
