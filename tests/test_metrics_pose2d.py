@@ -138,7 +138,7 @@ def test_exact_boundary_wrong_even_where_float64_rounds_below():
     # MMPose stores float32 distances (-> 0.25) and compares in float32: wrong. So do we.
     pred, gt = _offsets([[[7.0, 24.0]]])
     boxes = np.array([[0.0, 0.0, 100.0, 100.0]])
-    assert np.linalg.norm(np.array([7.0, 24.0]) / 100.0) < 0.25
+    assert ((7.0 / 100.0) ** 2 + (24.0 / 100.0) ** 2) ** 0.5 < 0.25  # plain float64 (BLAS may use FMA)
     assert pck_2d(pred, gt, [[True]], boxes, thr=0.25)["pck"] == 0.0
 
 
