@@ -4,8 +4,6 @@ and no group of another app."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -35,11 +33,8 @@ def _groups(app: str) -> dict[str, list[str]]:
 
 @pytest.mark.parametrize("app", ["train", "eval", "teleop", "capture"])
 def test_help_lists_the_apps_own_groups_with_every_option(app, capsys):
-    # a separate process: the apps' libraries change the process's float rounding (seen in test_metrics_pose2d)
-    done = subprocess.run([str(Path(sys.executable).parent / f"handkit-{app}"), "--help"], capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
-    text = done.stdout
+    assert run_app(_main(app), [f"handkit-{app}", "--help"]) == 0
+    text = capsys.readouterr().out
     assert text.startswith(f"handkit-{app}: ") and f"Usage: handkit-{app}" in text
     listing = text.split("== Config groups (group=option) ==")[1].split("== Settings")[0]
     entries = {}

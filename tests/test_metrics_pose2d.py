@@ -134,11 +134,13 @@ def test_threshold_is_strict():
 
 
 def test_exact_boundary_wrong_even_where_float64_rounds_below():
-    # (7, 24) px of a 100 px box: exactly 0.25, but float64 per-axis gives 0.24999999999999997.
-    # MMPose stores float32 distances (-> 0.25) and compares in float32: wrong. So do we.
+    # (7, 24) px of a 100 px box: exactly 0.25 in real numbers. A float64 norm of the normalised
+    # offsets may land one ulp either side (it depends on the BLAS kernel and FMA use, so it is not
+    # asserted here). MMPose stores float32 distances (-> 0.25) and compares in float32: wrong at
+    # exactly the threshold. So do we, on every platform.
     pred, gt = _offsets([[[7.0, 24.0]]])
     boxes = np.array([[0.0, 0.0, 100.0, 100.0]])
-    assert ((7.0 / 100.0) ** 2 + (24.0 / 100.0) ** 2) ** 0.5 < 0.25  # plain float64 (BLAS may use FMA)
+    assert np.float32(np.linalg.norm(np.array([7.0, 24.0], np.float32) / np.float32(100.0))) == np.float32(0.25)
     assert pck_2d(pred, gt, [[True]], boxes, thr=0.25)["pck"] == 0.0
 
 

@@ -113,7 +113,11 @@ def test_wandb_and_aim_log_a_run_where_installed(tmp_path, synth_crops, monkeypa
 
 # ------------------------------------------------------------------ hparams_search=
 def test_an_optuna_search_runs_two_trials_and_keeps_the_best(tmp_path, synth_crops, monkeypatch):
-    if importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None:
+    try:  # a namespace package: find_spec of the submodule raises when no Hydra plugin is installed
+        missing = importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None
+    except ModuleNotFoundError:
+        missing = True
+    if missing:
         pytest.skip('the Optuna sweeper plugin is not installed (pip install -e ".[optuna]")')
     monkeypatch.chdir(tmp_path)
     sweep = tmp_path / "sweep"
