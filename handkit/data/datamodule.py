@@ -173,6 +173,7 @@ class Pose3DDataset(Dataset):
             "root_mm": root_mm.reshape(3).astype(np.float32),
             "scale_mm": np.float32(scale_mm.item()),
             "side": SIDES.index(side),
+            "index": i,  # the sample's position in the split (handkit.tasks.gather)
         }
 
 

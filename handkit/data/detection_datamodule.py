@@ -237,6 +237,7 @@ class DetectionDataset(Dataset):
             "affine": torch.from_numpy(affine.astype(np.float32)),
             "image_id": torch.tensor(r, dtype=torch.int64),
             "gt_boxes_orig": torch.from_numpy(out_orig),
+            "index": i,  # the sample's position in the split (handkit.tasks.gather)
         }
 
 

@@ -181,7 +181,8 @@ class GestureDataset(Dataset):
                 rgb_crop, d = np.ascontiguousarray(rgb_crop[:, ::-1]), np.ascontiguousarray(d[:, :, ::-1])
             rgb_crop = self.photometric(image=rgb_crop)["image"]
         return {"rgb": to_tensor_image(rgb_crop), "depth": d, "has_depth": depth is not None,
-                "label": self.labels[i], "subject": self.subjects[row]}
+                "label": self.labels[i], "subject": self.subjects[row],
+                "index": i}  # the sample's position in the split (handkit.tasks.gather)
 
 
 class GestureDataModule(SplitDataModule):

@@ -5,7 +5,9 @@ albumentations keeps its own random state (``A.Compose(seed=None)`` seeds itself
 runs draw the same augmentations. :class:`AugmentRNG` reseeds both once per process from the seed
 PyTorch gives that process: ``torch.initial_seed()`` in the main process (the run's ``seed``) and the
 DataLoader worker's seed in a worker (the base seed drawn from the main process's torch RNG plus the
-worker id, so it is reproducible and differs between workers and epochs).
+worker id, so it is reproducible and differs between workers and epochs). Under DDP every rank is
+seeded alike, so the global rank is added: each rank draws its own augmentations (rank 0, and a
+single process, keep the seed as it is).
 """
 
 from __future__ import annotations
@@ -15,13 +17,20 @@ import os
 import albumentations as A
 import numpy as np
 import torch
+from lightning.pytorch.utilities.rank_zero import rank_zero_only
 
 
 def process_seed() -> int:
     """The seed of this process's augmentation stream: the DataLoader worker's seed inside a worker,
-    ``torch.initial_seed()`` in the main process; reduced to 32 bits."""
+    ``torch.initial_seed()`` in the main process, plus a large odd multiple of the global rank
+    (Lightning's ``rank_zero_only.rank``, 0 outside DDP); reduced to 32 bits."""
     info = torch.utils.data.get_worker_info()
-    return int(info.seed if info is not None else torch.initial_seed()) % 2**32
+    seed = int(info.seed if info is not None else torch.initial_seed())
+    return (seed + RANK_STRIDE * int(getattr(rank_zero_only, "rank", 0) or 0)) % 2**32
+
+
+#: seed offset between DDP ranks (an odd number far from the small worker offsets)
+RANK_STRIDE = 1_000_003
 
 
 class AugmentRNG:

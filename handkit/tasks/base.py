@@ -28,7 +28,9 @@ class HandTask(L.LightningModule, abc.ABC):
     Subclasses implement :meth:`losses` (the loss terms of a batch) and the evaluation hooks
     :meth:`evaluation_step` (accumulate one batch of stage ``val`` / ``test``) and
     :meth:`finish_evaluation` (score and log a stage), and call the network through
-    :meth:`run_model`.
+    :meth:`run_model`. Under DDP each rank sees a shard of the split: the evaluation hooks keep
+    per-sample outputs in a :class:`handkit.tasks.gather.SampleStore` and score the gathered split
+    (every rank computes the same numbers), logged through :meth:`log_evaluation`.
 
     ``inference``: an execution path (:class:`handkit.inference.InferencePath`) for the test
     stage, set by ``handkit-eval``: the network is prepared for it (BN folded, cast once, memory
@@ -81,9 +83,23 @@ class HandTask(L.LightningModule, abc.ABC):
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         _, terms = self.losses(batch)
         n = self.batch_size(batch)
-        self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "loss"}, batch_size=n)
-        self.log("train/loss", terms["loss"], prog_bar=True, batch_size=n)
+        # sync_dist: under DDP the logged terms are the mean over every rank's batch (one process:
+        # no-op)
+        self.log_dict({f"train/{k}": v for k, v in terms.items() if k != "loss"}, batch_size=n, sync_dist=True)
+        self.log("train/loss", terms["loss"], prog_bar=True, batch_size=n, sync_dist=True)
         return terms["loss"]
+
+    def log_evaluation_loss(self, stage: str, loss: torch.Tensor, batch_size: int) -> None:
+        """The stage's loss: the batch-size-weighted mean over the stage's batches of every rank (under
+        DDP it includes the sampler's padding repeats and batches group samples differently, so it is
+        the training objective on the split, not one of the metrics that equal a single-process run)."""
+        self.log(f"{stage}/loss", loss, batch_size=batch_size, prog_bar=stage == "val", sync_dist=True)
+
+    def log_evaluation(self, metrics: dict[str, float]) -> None:
+        """Log metrics scored on the gathered split. Every rank holds the same values; ``sync_dist``
+        with ``max`` keeps them exactly (a mean of equal float32 values can round) and usable as the
+        checkpoint monitor on every rank."""
+        self.log_dict(metrics, sync_dist=True, reduce_fx="max")
 
     @abc.abstractmethod
     def evaluation_step(self, stage: str, batch: dict[str, Any]) -> None:

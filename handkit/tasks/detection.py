@@ -17,6 +17,7 @@ from handkit.data.transforms import IMAGENET_MEAN, IMAGENET_STD, warp_boxes
 from handkit.losses import detection_total_loss
 from handkit.metrics.detection import DetectionEvaluator
 from handkit.tasks.base import HandTask
+from handkit.tasks.gather import SampleStore
 from handkit.viz import draw_detections, grid
 
 #: test images drawn into ``detections_test.png`` (the detections-with-sides figure)
@@ -42,7 +43,7 @@ class DetectionTask(HandTask):
             raise ValueError(f"task.codec.radius_rule must be one of {RADIUS_RULES}, got {self.codec_args['radius_rule']!r}")
         check_number("task.codec.min_overlap", self.codec_args["min_overlap"], 0.0, 1.0, lo_open=True)
         check_number("task.codec.body_sigma", self.codec_args["body_sigma"], 0.0, 100.0, lo_open=True)
-        self._evaluators: dict[str, DetectionEvaluator] = {}
+        self._eval: dict[str, SampleStore] = {}
         self._examples: list[np.ndarray] = []
         self.speed: dict[str, float] = {}  # filled after testing (measure_fps)
         self.assigns_sides = False  # set by decode(): the detector gives each hand a side
@@ -96,21 +97,18 @@ class DetectionTask(HandTask):
             dets["sides"] = dets["classes"] if self.model.num_classes == 2 else torch.full_like(dets["classes"], -1)
         return dets
 
-    def _evaluator(self, stage: str) -> DetectionEvaluator:
-        if stage not in self._evaluators:
-            self._evaluators[stage] = DetectionEvaluator(self.metric_args["protocol"], self.metric_args["small_hand_area"])
-        return self._evaluators[stage]
-
     def evaluation_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
         out, terms = self.losses(batch)
-        self.log(f"{stage}/loss", terms["loss"], batch_size=len(batch["image"]), prog_bar=stage == "val")
+        self.log_evaluation_loss(stage, terms["loss"], len(batch["image"]))
         dets = {k: v.cpu().numpy() for k, v in self.decode(out).items()}
         valid, affine = batch["valid"].cpu().numpy(), batch["affine"].double().cpu().numpy()
         gt_boxes, gt_sides = batch["gt_boxes_orig"].cpu().numpy(), batch["sides"].cpu().numpy()
-        ev = self._evaluator(stage)
-        for b in range(len(valid)):  # detections back to original px (the inverse of the letterbox affine)
-            boxes = warp_boxes(cv2.invertAffineTransform(affine[b]), dets["boxes"][b])
-            ev.update(boxes, dets["scores"][b], dets["sides"][b], gt_boxes[b][valid[b]], gt_sides[b][valid[b]])
+        # detections back to original px (the inverse of the letterbox affine), one entry per image
+        boxes = [warp_boxes(cv2.invertAffineTransform(affine[b]), dets["boxes"][b]) for b in range(len(valid))]
+        self._eval.setdefault(stage, SampleStore()).add(
+            batch["index"], boxes=boxes, scores=list(dets["scores"]), sides=list(dets["sides"]),
+            gt_boxes=[gt_boxes[b][valid[b]] for b in range(len(valid))],
+            gt_sides=[gt_sides[b][valid[b]] for b in range(len(valid))])
         self._input_shape = tuple(batch["image"].shape)
         if stage == "test" and len(self._examples) < NUM_EXAMPLES:
             n = NUM_EXAMPLES - len(self._examples)
@@ -131,13 +129,18 @@ class DetectionTask(HandTask):
                                                   gt_boxes[b][gt_valid[b]], gt_sides[b][gt_valid[b]]))
 
     def finish_evaluation(self, stage: str) -> None:
-        ev = self._evaluators.pop(stage, None)
-        if ev is None:
+        store = self._eval.pop(stage, None)
+        if store is None:
             return
+        acc = store.collect()  # the whole split, once, in dataset order (every rank)
+        ev = DetectionEvaluator(self.metric_args["protocol"], self.metric_args["small_hand_area"])
+        for b in range(len(acc["index"])):
+            ev.update(acc["boxes"][b], acc["scores"][b], acc["sides"][b], acc["gt_boxes"][b], acc["gt_sides"][b])
         m = ev.compute()
         if not self.assigns_sides:  # one class and no body network: no side, so no per-side AP
             m = {k: v for k, v in m.items() if not k.startswith(("left_", "right_"))}
-        self.log_dict({f"{stage}/{k}": float(v) for k, v in m.items() if isinstance(v, (int, float)) and np.isfinite(v)})
+        self.log_evaluation({f"{stage}/{k}": float(v) for k, v in m.items()
+                             if isinstance(v, (int, float)) and np.isfinite(v)})
 
     def on_test_epoch_end(self) -> None:
         super().on_test_epoch_end()

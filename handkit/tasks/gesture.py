@@ -18,6 +18,7 @@ from torchmetrics.functional.classification import (
 from handkit.hand.gestures import class_set
 from handkit.losses import gesture_classification_loss
 from handkit.tasks.base import HandTask
+from handkit.tasks.gather import SampleStore
 
 
 def score_gestures(log_prob: torch.Tensor, labels: torch.Tensor, num_classes: int) -> dict[str, Any]:
@@ -55,7 +56,7 @@ class GestureTask(HandTask):
                              f"classes but the model has {self.model.num_classes}")
         self.curves: dict[str, dict[str, Any]] = {}
         self.speed: dict[str, float] = {}
-        self._eval: dict[str, dict[str, list[torch.Tensor]]] = {}
+        self._eval: dict[str, SampleStore] = {}
 
     def batch_size(self, batch: dict[str, Any]) -> int:
         return len(batch["label"])
@@ -72,25 +73,24 @@ class GestureTask(HandTask):
 
     def evaluation_step(self, stage: str, batch: dict[str, Any]) -> None:
         out, terms = self.losses(batch)
-        self.log(f"{stage}/loss", terms["loss"], batch_size=self.batch_size(batch), prog_bar=stage == "val")
-        acc = self._eval.setdefault(stage, {"label": [], "fused": [], **{s: [] for s in self.model.streams}})
-        acc["label"].append(batch["label"].detach().cpu())
-        acc["fused"].append(out["log_prob"].detach().float().cpu())
-        for s, z in out["logits"].items():
-            acc[s].append(z.detach().float().cpu())
+        self.log_evaluation_loss(stage, terms["loss"], self.batch_size(batch))
+        self._eval.setdefault(stage, SampleStore()).add(
+            batch["index"], label=batch["label"], fused=out["log_prob"].float(),
+            **{s: z.float() for s, z in out["logits"].items()})
 
     def finish_evaluation(self, stage: str) -> None:
-        acc = self._eval.pop(stage, None)
-        if not acc or not acc["label"]:
+        store = self._eval.pop(stage, None)
+        if store is None or not len(store):
             return
-        labels = torch.cat(acc["label"])
+        acc = store.collect()  # the whole split, once, in dataset order (every rank)
+        labels = torch.from_numpy(acc["label"])
         c = self.model.num_classes
-        m = score_gestures(torch.cat(acc["fused"]), labels, c)
+        m = score_gestures(torch.from_numpy(acc["fused"]), labels, c)
         logged = {f"{stage}/accuracy": m["accuracy"], f"{stage}/macro_f1": m["macro_f1"]}
         if len(self.model.streams) > 1:
             for s in self.model.streams:
-                logged[f"{stage}/accuracy_{s}"] = score_gestures(torch.cat(acc[s]), labels, c)["accuracy"]
-        self.log_dict(logged)
+                logged[f"{stage}/accuracy_{s}"] = score_gestures(torch.from_numpy(acc[s]), labels, c)["accuracy"]
+        self.log_evaluation(logged)
         self.curves[stage] = {"classes": list(self.class_labels), "per_class_accuracy": m["per_class_accuracy"],
                               "support": m["support"], "confusion": m["confusion"]}
 

@@ -13,6 +13,7 @@ from handkit.losses import pose3d_total_loss
 from handkit.metrics.pose3d import align_prediction, pose3d_metrics
 from handkit.skeleton import MIDDLE_MCP, REFERENCE_BONES, ROOT_JOINTS
 from handkit.tasks.base import HandTask
+from handkit.tasks.gather import SampleStore
 
 
 def score_pose3d(pred_norm: np.ndarray, gt_mm: np.ndarray, vis: np.ndarray, protocol: dict[str, Any]) -> dict:
@@ -57,7 +58,7 @@ class Pose3DTask(HandTask):
         self.curves: dict[str, dict[str, list[float]]] = {}
         # the training set's mean normalised pose, saved with the checkpoint (the "mean pose" reference)
         self.register_buffer("mean_pose", torch.full((21, 3), float("nan")))
-        self._eval: dict[str, dict[str, list[np.ndarray]]] = {}
+        self._eval: dict[str, SampleStore] = {}
 
     def losses(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
         out = self.run_model(batch["image"])
@@ -75,19 +76,21 @@ class Pose3DTask(HandTask):
 
     def evaluation_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
         out, terms = self.losses(batch)
-        self.log(f"{stage}/loss", terms["loss"], batch_size=len(batch["image"]), prog_bar=stage == "val")
-        preds = {stage: out["kp3d_norm"].detach().float().cpu().numpy()}
-        if torch.isfinite(self.mean_pose).all():
-            preds[f"{stage}/mean_pose"] = np.broadcast_to(self.mean_pose.cpu().numpy(), preds[stage].shape)
-        for key, pred in preds.items():
-            acc = self._eval.setdefault(key, {"pred": [], "gt": [], "vis": []})
-            acc["pred"].append(pred)
-            acc["gt"].append(batch["kp3d"].cpu().numpy())
-            acc["vis"].append(batch["kp3d_valid"].cpu().numpy())
+        self.log_evaluation_loss(stage, terms["loss"], len(batch["image"]))
+        self._eval.setdefault(stage, SampleStore()).add(
+            batch["index"], pred=out["kp3d_norm"].float(), gt=batch["kp3d"], vis=batch["kp3d_valid"])
 
     def finish_evaluation(self, stage: str) -> None:
-        for key in [k for k in self._eval if k == stage or k.startswith(stage + "/")]:
-            acc = {name: np.concatenate(v) for name, v in self._eval.pop(key).items()}
-            m = score_pose3d(acc["pred"], acc["gt"], acc["vis"], self.metric_args)
-            self.log_dict({f"{key}/{k}": float(v) for k, v in m.items() if isinstance(v, float)}, prog_bar=False)
+        store = self._eval.pop(stage, None)
+        if store is None:
+            return
+        acc = store.collect()  # the whole split, once, in dataset order (every rank)
+        preds = {stage: acc["pred"]}
+        if torch.isfinite(self.mean_pose).all():  # the "mean pose" reference: the training set's mean
+            preds[f"{stage}/mean_pose"] = np.broadcast_to(self.mean_pose.cpu().numpy(), acc["pred"].shape)
+        logged = {}
+        for key, pred in preds.items():
+            m = score_pose3d(pred, acc["gt"], acc["vis"], self.metric_args)
+            logged.update({f"{key}/{k}": float(v) for k, v in m.items() if isinstance(v, float)})
             self.curves[key] = {"thresholds_mm": m["thresholds_mm"], "pck_curve": m["pck_curve"]}
+        self.log_evaluation(logged)
