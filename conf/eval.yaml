@@ -6,6 +6,7 @@
 defaults:
   - paths: default
   - hydra: default
+  - trainer: default     # this evaluation's trainer, not the run's: one process (trainer=cpu | gpu | ddp_cpu ...)
   - data: null           # a data config (e.g. data=synth_crops); default: the run's own data config
   - protocol: as_trained # pose: rhd | rhd_minimal_hand | freihand | do_ed; detection: egohands | oxford; or single keys
   - capture/backends@backends  # per-backend settings, used with backend=...

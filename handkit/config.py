@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import hydra
 import lightning as L
@@ -68,6 +69,13 @@ def eval_run_name(ckpt_path: str | None, backend: str | None) -> str:
     return f"{run}_{path.stem}" if run else path.stem
 
 
+def if_gpu(on_gpu: Any, otherwise: Any) -> Any:
+    """``${handkit_if_gpu:a,b}``: ``a`` when this machine has a CUDA GPU, else ``b``."""
+    import torch
+
+    return on_gpu if torch.cuda.is_available() else otherwise
+
+
 def register_resolvers() -> None:
     """Register the ``${handkit_*:}`` resolvers the YAML files use (idempotent)."""
     if not OmegaConf.has_resolver("handkit_cpu_precision"):
@@ -80,6 +88,8 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("handkit_eval_name", eval_run_name)
     if not OmegaConf.has_resolver("handkit_gesture_classes"):
         OmegaConf.register_new_resolver("handkit_gesture_classes", gesture_num_classes)
+    if not OmegaConf.has_resolver("handkit_if_gpu"):  # trainer/ddp.yaml: GPU settings, or the CPU ones
+        OmegaConf.register_new_resolver("handkit_if_gpu", if_gpu)
 
 
 def compose_config(config_name: str, overrides: list[str]) -> DictConfig:

@@ -4,6 +4,7 @@ the one filter of known-harmless library warnings."""
 from __future__ import annotations
 
 import logging
+import os
 import warnings
 from typing import Any
 
@@ -19,8 +20,17 @@ def build_trainer(cfg: DictConfig, **overrides: Any) -> L.Trainer:
     return hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks, **overrides)
 
 
+def launched_rank() -> int:
+    """This process's rank as its launcher set it before Lightning starts: ``RANK`` (torchrun),
+    ``SLURM_PROCID`` (srun), or the ``NODE_RANK`` / ``LOCAL_RANK`` Lightning gives the processes it
+    starts for ``strategy=ddp``. 0 for the process the user started (the one that owns the run
+    folder); non-zero for any other process of a distributed run."""
+    ranks = [int(os.environ.get(k) or 0) for k in ("RANK", "SLURM_PROCID", "NODE_RANK", "LOCAL_RANK")]
+    return max(ranks)
+
+
 def run_record(cfg: DictConfig, datamodule: L.LightningDataModule, task: L.LightningModule,
-               metrics: dict[str, dict[str, float]], summary: dict[str, Any]) -> dict[str, Any]:
+               metrics: dict[str, dict[str, float]], summary: dict[str, Any], trainer: L.Trainer) -> dict[str, Any]:
     """The metrics-file record (handkit.metrics.record) of a fit or an evaluation."""
     return {
         "task": type(task).__name__,
@@ -31,13 +41,15 @@ def run_record(cfg: DictConfig, datamodule: L.LightningDataModule, task: L.Light
         "curves": getattr(task, "curves", {}),
         "speed": getattr(task, "speed", {}),
         "summary": summary,
-        "reproducibility": reproducibility(cfg),
+        "reproducibility": reproducibility(cfg, trainer),
     }
 
 
-def reproducibility(cfg: DictConfig) -> dict[str, Any]:
+def reproducibility(cfg: DictConfig, trainer: L.Trainer) -> dict[str, Any]:
     """What decides whether a rerun gives the same numbers: the seed, the trainer's deterministic mode
-    and precision, the data-loading workers, the CPU threads and the library versions. On the CPU in
+    and precision, the processes (``world_size``: data-parallel ranks; the evaluation metrics gather the
+    whole split, so they do not depend on it) and their strategy, the data-loading workers, the CPU
+    threads and the library versions. On the CPU in
     fp32 a rerun with the same seed, threads and versions reproduces ``metrics.json`` exactly (README,
     Training, "Same seed, same numbers"); for GPU / bf16 kernels ``trainer.deterministic=true``."""
     import platform
@@ -53,6 +65,8 @@ def reproducibility(cfg: DictConfig) -> dict[str, Any]:
         "deterministic": cfg.trainer.get("deterministic", False),
         "precision": str(cfg.trainer.get("precision")),
         "accelerator": str(cfg.trainer.get("accelerator")),
+        "world_size": int(trainer.world_size),
+        "strategy": type(trainer.strategy).__name__,
         "num_workers": cfg.get("data", {}).get("num_workers"),
         "torch_threads": torch.get_num_threads(),
         "versions": {"handkit": handkit.__version__, "python": platform.python_version(),
@@ -79,6 +93,9 @@ KNOWN_WARNINGS: list[tuple[str, type[Warning]]] = [
     (r"`isinstance\(treespec, LeafSpec\)` is deprecated", FutureWarning),
     # Lightning on trainer.test(ckpt_path=...): handkit-eval loads weights only, no training callbacks.
     (r"Be aware that when using `ckpt_path`, callbacks used to create the checkpoint", UserWarning),
+    # Lightning under DDP: trainer.test with a DistributedSampler repeats samples to even the shards;
+    # the tasks gather the split and drop the repeats (handkit.tasks.gather), so the metrics are exact.
+    (r"Using `DistributedSampler` with the dataloaders", UserWarning),
     # Lightning's MLflow logger, once per metric and step: MLflow stores pck@20 as pck20 (README, Training).
     (r"MLFlow only allows '_', '/', '.' and ' ' special characters in metric name", RuntimeWarning),
 ]

@@ -3,7 +3,11 @@
     handkit-eval ckpt_path=runs/train/<run>/checkpoints/last.ckpt
     handkit-eval ckpt_path=... data=pose3d_folder data.root=/data/freihand_unified split=test
 The run's saved ``config.yaml`` (in the run folder above ``checkpoints/``) rebuilds the network;
-``data=...`` swaps the dataset, ``protocol.*`` overrides the task's metric settings.
+``data=...`` swaps the dataset, ``protocol.*`` overrides the task's metric settings. The trainer is
+this app's own (``trainer=default``: one process on the best accelerator; ``trainer=cpu``,
+``trainer=ddp_cpu trainer.devices=2`` ...), not the run's, so a checkpoint trained on many GPUs is
+scored anywhere; the metrics gather the whole split under DDP (:mod:`handkit.tasks.gather`) and
+equal a one-process evaluation.
 
 ``split`` is ``train``, ``val`` or ``test`` (the run's data config maps each to the dataset's own
 split name, ``data.splits``) or any other split name of the dataset; an absent split is an error.
@@ -37,7 +41,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from handkit.checkpoints import run_config_of
-from handkit.cli.common import build_trainer, filter_known_warnings, run_record, setup_run
+from handkit.cli.common import build_trainer, filter_known_warnings, launched_rank, run_record, setup_run
 from handkit.config import CONF_DIR, build, register_resolvers
 from handkit.inference import inference_path
 from handkit.metrics.record import split_stage_metrics, write_metrics
@@ -116,7 +120,8 @@ def evaluate(cfg: DictConfig) -> dict:
     if not ckpt.is_file():
         raise FileNotFoundError(f"{ckpt}: checkpoint not found")
     execution = inference_path(cfg.inference.precision, cfg.inference.channels_last, "inference")
-    log.info("run folder: %s", claim_run_dir(cfg.paths.output_dir, "handkit-eval"))
+    if launched_rank() == 0:  # other DDP processes (trainer=ddp_cpu ...) leave the folder to rank 0
+        log.info("run folder: %s", claim_run_dir(cfg.paths.output_dir, "handkit-eval"))
     run_cfg = OmegaConf.load(run_config_of(ckpt))
     module = str(run_cfg.task.get("_target_", "")).rpartition(".")[2]
     run_task = TASK_OF_MODULE.get(module, module)
@@ -131,6 +136,7 @@ def evaluate(cfg: DictConfig) -> dict:
         run_cfg.paths = cfg.paths
         run_cfg.logger = None
         run_cfg.callbacks = {}
+        run_cfg.trainer = cfg.trainer  # this evaluation's trainer (default: one process), not the run's
         run_cfg.trainer.precision = "32-true"  # the inference path below sets the network's dtype
     setup_run(run_cfg)
     datamodule, task = build(run_cfg)
@@ -145,10 +151,11 @@ def evaluate(cfg: DictConfig) -> dict:
                "data": OmegaConf.to_container(run_cfg.data, resolve=True),
                "codec": OmegaConf.to_container(run_cfg.task.codec, resolve=True),
                "loss": OmegaConf.to_container(run_cfg.task.get("loss", {}), resolve=True)}
-    record = run_record(run_cfg, datamodule, task, split_stage_metrics(trainer.callback_metrics), summary)
+    record = run_record(run_cfg, datamodule, task, split_stage_metrics(trainer.callback_metrics), summary, trainer)
     record["metrics"] = _renamed(record["metrics"], "test", split)
     record["curves"] = _renamed(record["curves"], "test", split)
-    log.info("finished: %s", write_metrics(cfg.paths.output_dir, record))
+    if trainer.is_global_zero:
+        log.info("finished: %s", write_metrics(cfg.paths.output_dir, record))
     return record
 
 
@@ -251,7 +258,7 @@ def main(cfg: DictConfig) -> None:
     try:
         evaluate(cfg)
     except BaseException:
-        if discard_unused_run_dir(cfg.paths.output_dir, HydraConfig.get().job.name):
+        if launched_rank() == 0 and discard_unused_run_dir(cfg.paths.output_dir, HydraConfig.get().job.name):
             log.info("removed the unused run folder %s", cfg.paths.output_dir)
         raise
 

@@ -20,7 +20,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from handkit.cli.common import build_trainer, filter_known_warnings, run_record, setup_run
+from handkit.cli.common import build_trainer, filter_known_warnings, launched_rank, run_record, setup_run
 from handkit.config import CONF_DIR, build, register_resolvers
 from handkit.metrics.record import split_stage_metrics, write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
@@ -68,12 +68,15 @@ def optimized_metric(cfg: DictConfig, record: dict) -> float | None:
 def train(cfg: DictConfig) -> dict:
     """Fit, validate (and test) the best checkpoint, write the metrics record into ``paths.output_dir``."""
     filter_known_warnings(bool(cfg.get("show_warnings")))
-    out_dir = claim_run_dir(cfg.paths.output_dir, "handkit-train")
-    log.info("run folder: %s", out_dir)
-    note = cpu_cost_note(cfg)
-    if note:
-        log.warning(note)
-    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    if launched_rank() == 0:
+        out_dir = claim_run_dir(cfg.paths.output_dir, "handkit-train")
+        log.info("run folder: %s", out_dir)
+        note = cpu_cost_note(cfg)
+        if note:
+            log.warning(note)
+        (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    else:  # a DDP process started by the launcher: rank 0 owns the run folder and its files
+        out_dir = Path(cfg.paths.output_dir).expanduser().resolve()
     setup_run(cfg)
     datamodule, task = build(cfg)
     trainer = build_trainer(cfg)
@@ -96,9 +99,10 @@ def train(cfg: DictConfig) -> dict:
         "codec": OmegaConf.to_container(cfg.task.codec, resolve=True),
         "loss": OmegaConf.to_container(cfg.task.get("loss", {}), resolve=True),
     }
-    record = run_record(cfg, datamodule, task, metrics, summary)
-    write_metrics(out_dir, record)
-    log.info("finished: %s (metrics.json, checkpoints/)", out_dir)
+    record = run_record(cfg, datamodule, task, metrics, summary, trainer)
+    if trainer.is_global_zero:
+        write_metrics(out_dir, record)
+        log.info("finished: %s (metrics.json, checkpoints/)", out_dir)
     return record
 
 

@@ -10,6 +10,7 @@ header: |
     handkit-eval ckpt_path=... split=val protocol.alignment=procrustes
     handkit-eval ckpt_path=... data=pose3d_folder data.root=/data/rhd_unified protocol=rhd
     handkit-eval backend=mediapipe protocol=freihand data=pose3d_folder data.root=DIR
+    handkit-eval trainer=cpu ckpt_path=...    # any run (a DDP / multi-GPU one too) on this machine's CPU
 footer: |
   handkit-eval --cfg job [overrides] prints the composed config only; --hydra-help: Hydra's own options.
 template: |
@@ -18,6 +19,7 @@ template: |
   protocol:  as_trained (default), do_ed, egohands, freihand, oxford, rhd, rhd_minimal_hand
   data:      detection_folder, gestures_folder, gestures_synth, pose3d_folder, synth_crops, synth_scenes
              (default: the run's own data config)
+  trainer:   cpu, ddp, ddp_cpu, default, gpu  (default: one process; not the run's trainer)
   paths:     default
 
   == Settings often changed (key=value) ==

@@ -25,7 +25,7 @@ template: |
   fusion:         depth, fusion1, fusion2, fusion3, rgb    (RGB-D inputs of detection data)
   model:          centernet, duhandlocnet, handclasnet, handdetnet, pose3dnet
   task:           detection, gesture, pose3d
-  trainer:        cpu, ddp, default, gpu
+  trainer:        cpu, ddp, ddp_cpu, default, gpu
   logger:         aim, csv, csv_tensorboard (default), mlflow, wandb
   callbacks:      default
   paths:          default
