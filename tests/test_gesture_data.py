@@ -126,6 +126,7 @@ def _evaluate(model, loader):
     return {k: score_gestures(torch.cat(v), y, model.num_classes)["accuracy"] for k, v in outs.items() if v}
 
 
+@pytest.mark.slow  # a minute or more of training: .ci/run runs it (-m slow)
 def test_handclasnet_learns_generated_gestures_and_fusion_helps(gesture_root):
     """A few hundred steps on the twelve synthetic presets: each stream and the fused output beat
     chance (1/12) by a wide margin (3x) on held-out crops, and the fusion beats the weaker stream.

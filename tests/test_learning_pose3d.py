@@ -2,11 +2,13 @@
 on held-out data (a few hundred CPU steps at a reduced size of the same code)."""
 
 import pandas as pd
+import pytest
 
 from handkit.cli.train import train
 from tests.conftest import compose_config
 
 
+@pytest.mark.slow  # a minute or more of training: .ci/run runs it (-m slow)
 def test_full_model_beats_mean_pose_on_held_out_synth(tmp_path_factory):
     from handkit.data.synth import generate_dataset
 

@@ -11,6 +11,9 @@ from handkit.config import build
 from handkit.metrics.record import split_stage_metrics
 from tests.conftest import compose_config
 
+# minutes of training per detector: outside the default suite's budget; .ci/run runs it (-m slow)
+pytestmark = pytest.mark.slow
+
 STEPS = 300
 
 
