@@ -162,6 +162,20 @@ def test_ordering_note_handles_ties_repeats_and_too_few_rows():
     assert "not compared (1 row(s)" in ordering_note("x", [("A", 0.5, 1.0), ("B", 0.5, None)])
 
 
+def test_ordering_note_judges_each_step_of_the_paper_order_against_the_seed_spread():
+    items = [("A", 0.50, 1.0), ("B", 0.60, 2.0), ("C", 0.55, 3.0), ("D", 0.90, 4.0)]
+    seeds = {"A": [0.49, 0.50, 0.51], "B": [0.59, 0.60, 0.61],   # B above A, far beyond the spread
+             "C": [0.45, 0.55, 0.65],                             # C vs B: within the spread
+             "D": [0.90]}                                         # n = 1: no spread
+    note = ordering_note("x", items, seeds=seeds)
+    assert "A < B: reproduced (+0.100, p=" in note
+    assert "B < C: unresolved (-0.050, p=" in note and "C < D: unresolved (+0.350, n=1: no spread)" in note
+    assert "1 of 3 steps reproduced beyond the spread, 0 reversed beyond it, 2 not resolved" in note
+    reversed_note = ordering_note("x", items[:2], seeds={"A": [0.70, 0.71, 0.72], "B": [0.50, 0.51, 0.52]})
+    assert "A < B: reversed" in reversed_note
+    assert "seed spread" not in ordering_note("x", items, seeds={k: v[:1] for k, v in seeds.items()})  # one seed each
+
+
 def test_detection_tables_name_each_column_and_compare_the_orders(tmp_path):
     runs = write_runs(tmp_path / "runs", {
         "centernet": det_record("det_centernet", 0.60, "centernet"),

@@ -188,6 +188,29 @@ def versus_baseline(row: Stat, base: Stat | None, is_baseline: bool = False, hig
     return f"{text}; p={p:.2g} < {ALPHA}: exceeds the seed spread ({'better' if better else 'worse'})"
 
 
+#: how :func:`order_step` judges one step of a paper's ordering
+ORDER_RULE = f"Welch's t-test of the two rows' per-seed values, two-sided, p < {ALPHA}"
+
+
+def order_step(lower: Sequence[float], higher: Sequence[float]) -> tuple[str, str]:
+    """One step of a paper's ordering, ``lower`` < ``higher`` (each row's per-seed values), against
+    our seed spread (:data:`ORDER_RULE`): ``reproduced`` (ours higher, p < ALPHA), ``reversed``
+    (ours lower, p < ALPHA) or ``unresolved`` (p >= ALPHA, or a row with n < 2); with the mean
+    difference and p."""
+    lo, hi = [float(v) for v in lower], [float(v) for v in higher]
+    if not lo or not hi:
+        return "unresolved", "no value"
+    diff = sum(hi) / len(hi) - sum(lo) / len(lo)
+    if len(lo) < 2 or len(hi) < 2:
+        return "unresolved", f"{diff:+.3f}, n=1: no spread"
+    p = stats.ttest_ind(hi, lo, equal_var=False).pvalue
+    if not math.isfinite(p):
+        return "unresolved", f"{diff:+.3f}, identical values"
+    if p >= ALPHA:
+        return "unresolved", f"{diff:+.3f}, p={p:.2g}"
+    return ("reproduced" if diff > 0 else "reversed"), f"{diff:+.3f}, p={p:.2g}"
+
+
 def per_seed(value: Stat) -> str:
     """The per-seed values of a cell at full precision, ``;``-separated in the order of its seeds."""
     return ";".join("" if v is None else repr(float(v)) for v in value.values)

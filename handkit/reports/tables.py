@@ -31,7 +31,16 @@ from handkit.reports.paper_numbers import (
     POSE3D_ABLATION_LABELS,
 )
 from handkit.reports.plots import REPORT_TOOL, plot_pck_curves
-from handkit.reports.seeds import Stat, group_labels, group_runs, per_seed, spread_columns, stat
+from handkit.reports.seeds import (
+    ORDER_RULE,
+    Stat,
+    group_labels,
+    group_runs,
+    order_step,
+    per_seed,
+    spread_columns,
+    stat,
+)
 
 #: Keys of a recorded protocol (``record["protocol"]``) that change no reported number: the
 #: protocol's label and the score threshold of the run's test figure. Every other key is compared.
@@ -207,13 +216,16 @@ def _order_text(labels: list[str], values: list[float]) -> str:
     return text
 
 
-def ordering_note(what: str, items: Sequence[tuple[str, Any, Any]], subject: str = "row order") -> str:
+def ordering_note(what: str, items: Sequence[tuple[str, Any, Any]], subject: str = "row order",
+                  seeds: dict[str, Sequence[float]] | None = None) -> str:
     """Whether the paper's ordering of rows reproduced in ours, computed from the numbers.
 
     ``items``: ``(row label, our value, the paper's value)``; rows lacking either number are left
     out, a label met twice takes the mean of our values. The line gives both orders (low to high),
     ``paper's order reproduced: yes / no`` and Spearman's rank correlation. ``subject`` names what
-    is ordered (``"column order"`` when the items are one row's columns).
+    is ordered (``"column order"`` when the items are one row's columns). ``seeds``: each row's
+    per-seed values; where rows have two or more, each step of the paper's order (from one row to
+    the next higher one) is judged against the seed spread by :func:`handkit.reports.seeds.order_step`.
     """
     ours: dict[str, list[float]] = {}
     paper: dict[str, float] = {}
@@ -233,9 +245,18 @@ def ordering_note(what: str, items: Sequence[tuple[str, Any, Any]], subject: str
     same = r_mine.tolist() == r_theirs.tolist()
     rho = r_mine.corr(r_theirs)
     rho_text = "undefined (all values tie)" if pd.isna(rho) else f"{rho:+.2f}"
-    return (f"{subject} by {what}, low to high: paper {_order_text(labels, theirs)}; ours {_order_text(labels, mine)}; "
+    line = (f"{subject} by {what}, low to high: paper {_order_text(labels, theirs)}; ours {_order_text(labels, mine)}; "
             f"paper's order reproduced: {'yes' if same else 'no'} (Spearman rank correlation {rho_text}, "
             f"n = {len(labels)}).")
+    if seeds and any(len(seeds.get(k, ())) > 1 for k in labels):
+        by_paper = [labels[i] for i in sorted(range(len(labels)), key=lambda i: theirs[i])]
+        steps = [(lo, hi, order_step(seeds.get(lo, ()), seeds.get(hi, ()))) for lo, hi in itertools.pairwise(by_paper)]
+        counts = {k: sum(v == k for *_, (v, _) in steps) for k in ("reproduced", "reversed", "unresolved")}
+        line += (" Against the seed spread (" + ORDER_RULE + "), each step of the paper's order: "
+                 + "; ".join(f"{lo} < {hi}: {verdict} ({detail})" for lo, hi, (verdict, detail) in steps)
+                 + f". {counts['reproduced']} of {len(steps)} steps reproduced beyond the spread, "
+                 f"{counts['reversed']} reversed beyond it, {counts['unresolved']} not resolved by these seeds.")
+    return line
 
 
 def shown_frame(df: pd.DataFrame, formats: dict[str, str] | None = None) -> pd.DataFrame:
@@ -378,6 +399,7 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
             names.append(POSE3D_ABLATION_LABELS.get(g[0]["experiment"], g[0]["experiment"]))
     labels = group_labels(groups, names)
     rows, curves, ordering = [], {}, []
+    seed_values: dict[str, list[float]] = {}
     for g, label in zip(groups, labels):
         rec, summary = g[0], g[0]["summary"]
         backend = is_backend_record(rec)
@@ -394,6 +416,7 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
         })
         if not backend:
             ordering.append((label, rows[-1][ours_auc].mean, POSE3D_ABLATION_FIG9.get(rec["experiment"])))
+            seed_values[label] = rows[-1][ours_auc].finite
         if (curve := _mean_curve(g, stage)) is not None:
             curves[label] = curve
     ours = [i for i, g in enumerate(groups) if not is_backend_record(g[0])]
@@ -420,7 +443,7 @@ def pose3d_ablation(records: list[dict[str, Any]], out_dir: Path, stage: str = "
         ("paper: Fig. 9 of paper A gives one \"3D PCK\" per model, trained and tested on FreiHAND (the paper names "
          "3D PCK and its 20-50 mm AUC as its metrics but not the threshold of this figure); ours are the runs "
          "listed, so compare the ordering of the rows, not the absolute values, unless the data and preset match."),
-        ordering_note("our AUC 20-50mm vs the paper's Fig. 9 3D PCK", ordering),
+        ordering_note("our AUC 20-50mm vs the paper's Fig. 9 3D PCK", ordering, seeds=seed_values),
         *seed_lines,
         *([(f"baseline row: {labels[baseline]}; the PCK plot draws each row's mean curve with a band of ± one "
            "standard deviation over its seeds.")] if cells and baseline is not None else []),
