@@ -68,15 +68,14 @@ def optimized_metric(cfg: DictConfig, record: dict) -> float | None:
 def train(cfg: DictConfig) -> dict:
     """Fit, validate (and test) the best checkpoint, write the metrics record into ``paths.output_dir``."""
     filter_known_warnings(bool(cfg.get("show_warnings")))
-    if launched_rank() == 0:
-        out_dir = claim_run_dir(cfg.paths.output_dir, "handkit-train")
+    out_dir = Path(cfg.paths.output_dir).expanduser().resolve()
+    if launched_rank() == 0:  # the other DDP processes leave the run folder and its files to rank 0
+        claim_run_dir(out_dir, "handkit-train")
         log.info("run folder: %s", out_dir)
         note = cpu_cost_note(cfg)
         if note:
             log.warning(note)
         (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    else:  # a DDP process started by the launcher: rank 0 owns the run folder and its files
-        out_dir = Path(cfg.paths.output_dir).expanduser().resolve()
     setup_run(cfg)
     datamodule, task = build(cfg)
     trainer = build_trainer(cfg)

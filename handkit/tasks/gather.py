@@ -42,11 +42,11 @@ class SampleStore:
 
     def add(self, index: torch.Tensor | np.ndarray | list[int], **fields: Any) -> None:
         idx = np.asarray(index.cpu() if isinstance(index, torch.Tensor) else index, np.int64).reshape(-1)
-        for name, value in fields.items():
-            if isinstance(value, torch.Tensor):
-                value = value.detach().cpu().numpy()
+        values = {name: v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else v for name, v in fields.items()}
+        for name, value in values.items():  # check every field before storing any: no half-added batch
             if len(value) != len(idx):
                 raise ValueError(f"SampleStore.add: field {name!r} holds {len(value)} samples, the batch {len(idx)}")
+        for name, value in values.items():
             self._fields.setdefault(name, []).append(value if isinstance(value, np.ndarray) else list(value))
         self._index.append(idx)
 
