@@ -44,22 +44,22 @@ def _gather_worker(rank: int, world: int, port: int, n: int, out: str) -> None:
             store.add(torch.tensor(idx), value=np.array([[10.0 * i, -i] for i in idx]),
                       ragged=[np.arange(i) for i in idx])
         got = store.collect()
-        if rank == 0:
-            torch.save({"index": got["index"], "value": got["value"], "ragged": got["ragged"],
-                        "local": len(store)}, out)
+        if rank == 0:  # plain JSON back to the test process (nothing to unpickle)
+            Path(out).write_text(json.dumps({"index": got["index"].tolist(), "value": got["value"].tolist(),
+                                             "ragged": [len(r) for r in got["ragged"]], "local": len(store)}))
     finally:
         dist.destroy_process_group()
 
 
 @pytest.mark.parametrize("world, n", [(2, 7), (3, 8)])
 def test_sample_store_gathers_each_sample_once_in_split_order(tmp_path, world, n):
-    out = tmp_path / "gathered.pt"
+    out = tmp_path / "gathered.json"
     mp.start_processes(_gather_worker, args=(world, _free_port(), n, str(out)), nprocs=world, start_method="spawn")
-    got = torch.load(out, weights_only=False)
+    got = json.loads(out.read_text())
     assert got["local"] == -(-n // world)  # each shard padded to ceil(n / world) samples
     np.testing.assert_array_equal(got["index"], np.arange(n))  # the repeats dropped, in split order
     np.testing.assert_array_equal(got["value"], [[10.0 * i, -i] for i in range(n)])
-    assert [len(r) for r in got["ragged"]] == list(range(n))
+    assert got["ragged"] == list(range(n))  # each sample's variable-length entry kept with it
 
 
 def test_sample_store_in_one_process_is_the_concatenation():
