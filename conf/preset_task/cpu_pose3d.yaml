@@ -13,6 +13,7 @@ model:
   part_channels: 16
   fc_hidden: 128
   dropout: 0.1
+  fc_grid: 8  # the 8x8 part maps of a 64 crop, unpooled
 task:
   codec:
     sigma: 1.0

@@ -9,8 +9,8 @@ Predicted ``kp3d_norm`` are root-relative 3D coordinates divided by a reference 
 
 Flatten -> FC size: each regressor's feature map is average-pooled to ``fc_grid`` x ``fc_grid``
 (adaptive pooling) before flattening, so the FC input is ``width * fc_grid**2`` whatever the
-input size (8x8 keeps coarse spatial layout; at input 256 the pooled map is 32x32, i.e. each cell
-averages 4x4). Without it the baseline's first FC would have 256*32*32*512 = 134M weights.
+input size (the paper config's 4x4 keeps a coarse spatial layout: at input 256 each cell averages
+8x8 of the 32x32 part map). Without it the baseline's first FC would have 256*32*32*512 = 134M weights.
 """
 
 from __future__ import annotations
@@ -56,7 +56,8 @@ class Pose3DNet(nn.Module):
             2**hourglass_depth. input_size: square crop side (256); heatmaps are input_size/4.
         part_channels: width of each CaM part subnetwork (128). fc_hidden: hidden FC width (512).
         dropout: dropout probability of the FC layers (0.3). num_joints: 21.
-        fc_grid: side of the adaptive average-pooled grid flattened into the FCs (8).
+        fc_grid: side of the adaptive average-pooled grid flattened into the FCs (8 here, so that
+            runs saved before it was configured still load; conf/model/pose3dnet.yaml picks 4).
 
     forward(images (B, 3, input_size, input_size) float) -> dict with
         ``heatmaps``: list of (B, 21, input_size/4, input_size/4), one per stack;
