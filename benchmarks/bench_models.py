@@ -21,8 +21,8 @@ matmul in every round as the practical peak. *Speed per FLOP* ratio = (our FLOPs
 (reference FLOPs / reference median); the goal is >= 0.95. FLOPs are ``FlopCounterMode``'s
 (2 per multiply-add) of the fp32 forward.
 
-The training step (3DHandPoseNet at batch 8, forward + loss + backward + fused Adam, fp32 and
-bf16 autocast as the CPU trainer runs it) is compared the same way with the reference hourglass
+The training step (3DHandPoseNet at batch 8, forward + loss + backward + fused Adam: fp32, fp32
+channels-last as ``task.channels_last=true`` trains, and bf16 autocast where the CPU has native bf16) is compared the same way with the reference hourglass
 trained on a heatmap MSE.
 
 Threads sleep at barriers (``OMP_WAIT_POLICY=PASSIVE``, no ONNX Runtime spinning): see
@@ -36,6 +36,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # read by OpenMP when torch loads
 
 import argparse
+import copy
 import json
 import sys
 import tempfile
@@ -253,9 +254,10 @@ def path_runner(net: nn.Module, x, path: str, folder: Path, threads: int) -> Cal
     return lambda: inference.outputs(net(xin))
 
 
-def top_ops(fn: Callable[[], object], n: int = 6, calls: int = 2) -> dict[str, float]:
-    """The ``n`` aten ops with the most self CPU time over ``calls`` calls of ``fn``, ms per call."""
-    with torch.inference_mode(), torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+def top_ops(fn: Callable[[], object], n: int = 6, calls: int = 2, inference: bool = True) -> dict[str, float]:
+    """The ``n`` aten ops with the most self CPU time over ``calls`` calls of ``fn``, ms per call
+    (under ``inference_mode`` unless ``inference`` is False: a training step)."""
+    with torch.inference_mode(inference), torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
         for _ in range(calls):
             fn()
     ops = sorted(prof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)[:n]
@@ -263,8 +265,6 @@ def top_ops(fn: Callable[[], object], n: int = 6, calls: int = 2) -> dict[str, f
 
 
 def inference_rows(pair: dict, paths: list[str], warmup: int, repeats: int, threads: int, folder: Path) -> list[dict]:
-    import copy
-
     ours, ref, x = pair["ours"], pair["ref"], pair["x"]
     flops = {"ours": count_flops(ours, x), "ref": count_flops(ref, x)}
     params = {"ours": sum(p.numel() for n, p in ours.named_parameters() if not n.startswith("corner_head")),
@@ -306,19 +306,22 @@ def pose_train_step_rows(batch: int, warmup: int, repeats: int) -> list[dict]:
     kp3d = torch.randn(batch, 21, 3)
     target = encode_heatmaps(kp2d, valid, (size // 4, size // 4), 4, 2.0)
 
-    def ours_loss():
-        out = ours(images)
+    def ours_loss(net, x):
+        out = net(x)
         return pose3d_total_loss(out, target, kp3d, joint_mask=valid, use_bone_loss=True)["loss"]
 
-    def ref_loss():
-        return sum(F.mse_loss(h.float(), target) for h in ref(images))
+    def ref_loss(net, x):
+        return sum(F.mse_loss(h.float(), target) for h in net(x))
 
-    def step_fn(net, loss_fn, bf16):
+    def step_fn(net, loss_fn, bf16, memory_format):
+        """One step on a copy of ``net`` stored in ``memory_format`` (as ``task.channels_last`` does)."""
+        net = copy.deepcopy(net).to(memory_format=memory_format)
+        x = images.contiguous(memory_format=memory_format)
         opt = torch.optim.Adam(net.parameters(), lr=1e-4, fused=True)
 
         def step():
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                loss = loss_fn()
+                loss = loss_fn(net, x)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -326,19 +329,24 @@ def pose_train_step_rows(batch: int, warmup: int, repeats: int) -> list[dict]:
 
     def train_flops(net, loss_fn):
         with FlopCounterMode(display=False) as counter:
-            loss_fn().backward()
+            loss_fn(net, images).backward()
         net.zero_grad(set_to_none=True)
         return counter.get_total_flops()
 
     flops = {"ours": train_flops(ours, ours_loss), "ref": train_flops(ref, ref_loss)}
+    paths = [("train fp32", False, torch.contiguous_format), ("train fp32 channels_last", False, torch.channels_last)]
+    if cpu_has_native_bf16():
+        paths.append(("train bf16 autocast", True, torch.contiguous_format))
     rows = []
-    for label, bf16 in [("train fp32", False)] + ([("train bf16 autocast", True)] if cpu_has_native_bf16() else []):
-        times = time_interleaved([step_fn(ours, ours_loss, bf16), step_fn(ref, ref_loss, bf16)], warmup, repeats,
-                                 inference=False)
+    for label, bf16, memory_format in paths:
+        calls = [step_fn(ours, ours_loss, bf16, memory_format), step_fn(ref, ref_loss, bf16, memory_format)]
+        times = time_interleaved(calls, warmup, repeats, inference=False)
         med = {"ours": float(np.median(times[0])), "ref": float(np.median(times[1]))}
         row = {"model": "3DHandPoseNet", "size": size, "batch": batch, "reference": "2-stack hourglass, heatmap MSE",
                "path": label, "flops": flops, "median_s": med, "times_s": {"ours": times[0].tolist(), "ref": times[1].tolist()},
-               "ratio_per_flop": (flops["ours"] / med["ours"]) / (flops["ref"] / med["ref"])}
+               "ratio_per_flop": (flops["ours"] / med["ours"]) / (flops["ref"] / med["ref"]),
+               "top_ops_ms": {"ours": top_ops(calls[0], calls=1, inference=False),
+                              "ref": top_ops(calls[1], calls=1, inference=False)}}
         rows.append(row)
         print(f"3DHandPoseNet {label} batch {batch}: ours {med['ours']:.2f} s, reference {med['ref']:.2f} s, "
               f"speed per FLOP x{row['ratio_per_flop']:.2f}", flush=True)

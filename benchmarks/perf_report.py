@@ -96,6 +96,15 @@ def train_section(models: dict) -> list[str]:
         lines.append(f"| {r['model']} | {r['batch']} | {r['path']} | {r['median_s']['ours']:.2f} | "
                      f"{r['median_s']['ref']:.2f} | {r['flops']['ours'] / 1e9:.0f} / {r['flops']['ref'] / 1e9:.0f} | "
                      f"{r['ratio_per_flop']:.2f} | {yes_no(r['ratio_per_flop'] >= RATIO_GOAL)} |")
+    paths = {r["path"]: r["median_s"]["ours"] for r in rows}
+    if "train fp32" in paths and "train fp32 channels_last" in paths:
+        lines += ["", (f"`task.channels_last=true` (the *channels_last* row) against the default NCHW step: our step "
+                       f"{paths['train fp32'] / paths['train fp32 channels_last']:.2f}× faster.")]
+    misses = [r for r in rows if r["ratio_per_flop"] < RATIO_GOAL and "top_ops_ms" in r]
+    if misses:
+        lines += ["", "Where the time goes on the steps below the goal (profiled top operators, ms per step, ours | reference):", ""]
+        lines += [f"- {r['path']} (×{r['ratio_per_flop']:.2f}): ours {top_ops_line(r['top_ops_ms']['ours'])} | "
+                  f"reference {top_ops_line(r['top_ops_ms']['ref'])}." for r in misses]
     return lines
 
 

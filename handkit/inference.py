@@ -59,13 +59,13 @@ class InferencePath:
     def inputs(self, x: Any) -> Any:
         """Floating tensors in ``x`` (a tensor, or a dict / list / tuple of them) cast to the
         network's dtype, 4-D ones in its memory format; other values unchanged."""
-        return _map_tensors(x, lambda t: t.to(dtype=self.dtype, memory_format=self.memory_format)
+        return map_floating_tensors(x, lambda t: t.to(dtype=self.dtype, memory_format=self.memory_format)
                             if t.ndim == 4 else t.to(self.dtype))
 
     @staticmethod
     def outputs(out: Any) -> Any:
         """bf16 / fp16 tensors in ``out`` as float32, all floating ones contiguous, the rest unchanged."""
-        return _map_tensors(out, lambda t: (t.float() if t.dtype in (torch.bfloat16, torch.float16) else t).contiguous())
+        return map_floating_tensors(out, lambda t: (t.float() if t.dtype in (torch.bfloat16, torch.float16) else t).contiguous())
 
     def run(self, net: nn.Module, x: Any) -> Any:
         """``net`` (already :meth:`prepare`-d) on ``x``: inputs cast in, outputs at least float32."""
@@ -129,13 +129,15 @@ def fold_batchnorm(net: nn.Module) -> int:
     return folded
 
 
-def _map_tensors(x: Any, cast) -> Any:
+def map_floating_tensors(x: Any, cast) -> Any:
+    """``cast`` applied to every floating tensor in ``x`` (a tensor, or nested dicts / lists /
+    tuples of them); other values as they are."""
     if isinstance(x, torch.Tensor):
         return cast(x) if x.is_floating_point() else x
     if isinstance(x, dict):
-        return {k: _map_tensors(v, cast) for k, v in x.items()}
+        return {k: map_floating_tensors(v, cast) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return type(x)(_map_tensors(v, cast) for v in x)
+        return type(x)(map_floating_tensors(v, cast) for v in x)
     return x
 
 

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from handkit.checks import check_loss_weights
-from handkit.inference import InferencePath
+from handkit.inference import InferencePath, map_floating_tensors
 from handkit.tasks.optim import adam_multistep, check_optimizer
 
 
@@ -35,6 +35,12 @@ class HandTask(L.LightningModule, abc.ABC):
     ``inference``: an execution path (:class:`handkit.inference.InferencePath`) for the test
     stage, set by ``handkit-eval``: the network is prepared for it (BN folded, cast once, memory
     layout) when testing starts; None (training) runs it as built.
+
+    ``channels_last``: train (and validate) in the NHWC memory layout: the network's 4-D weights
+    and every 4-D floating tensor of each batch are stored channels-last from the start of
+    fitting. Same maths, a different summation order in the convolutions (results differ by
+    rounding); oneDNN's CPU convolutions and tensor-core GPUs run faster in it (the training
+    rows of reports/perf.md).
     """
 
     inference: InferencePath | None = None
@@ -47,6 +53,7 @@ class HandTask(L.LightningModule, abc.ABC):
         optimizer: dict[str, Any],
         metric: dict[str, Any],
         monitor: str,
+        channels_last: bool = False,
     ):
         super().__init__()
         self.save_hyperparameters(ignore=["model"])
@@ -58,6 +65,9 @@ class HandTask(L.LightningModule, abc.ABC):
         check_optimizer(self.optim_args)
         check_loss_weights("task.loss", self.loss_args)
         self.metric_args = dict(metric)
+        if not isinstance(channels_last, bool):
+            raise TypeError(f"task.channels_last must be true or false, got {channels_last!r}")
+        self.channels_last = channels_last
 
     def forward(self, images: torch.Tensor) -> dict[str, Any]:
         return self.run_model(images)
@@ -66,6 +76,16 @@ class HandTask(L.LightningModule, abc.ABC):
         """The network on ``x``: as built, or on :attr:`inference` (inputs cast in, bf16 outputs
         back as float32)."""
         return self.model(x) if self.inference is None else self.inference.run(self.model, x)
+
+    def on_fit_start(self) -> None:
+        if self.channels_last:
+            self.model.to(memory_format=torch.channels_last)
+
+    def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
+        if self.channels_last and self.inference is None:
+            return map_floating_tensors(batch, lambda t: t.contiguous(memory_format=torch.channels_last)
+                                if t.ndim == 4 else t)
+        return batch
 
     def on_test_start(self) -> None:
         if self.inference is not None:  # after Lightning restored the checkpoint's weights

@@ -70,6 +70,7 @@ class Pose3DTask(HandTask):
 
     # ----------------------------------------------------------------- evaluation
     def on_fit_start(self) -> None:
+        super().on_fit_start()
         dm = getattr(self.trainer, "datamodule", None)
         if dm is not None and hasattr(dm, "mean_pose"):
             self.mean_pose.copy_(torch.as_tensor(dm.mean_pose()))
