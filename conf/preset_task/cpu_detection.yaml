@@ -10,6 +10,9 @@ model:
   width: 0.25
   head_channels: 32
 task:
+  # NCHW, as the committed CPU-preset reports were trained (channels_last is 7-10 % faster here, but
+  # changes the rounding, so those seeds would no longer reproduce their numbers exactly)
+  channels_last: false
   optimizer:
     lr: 2.0e-3
     milestones: [500]

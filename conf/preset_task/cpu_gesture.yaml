@@ -7,6 +7,9 @@ data:
   num_workers: 0
   cache_images: true
 task:
+  # NCHW, as the committed CPU-preset reports were trained (channels_last is 7-10 % faster here, but
+  # changes the rounding, so those seeds would no longer reproduce their numbers exactly)
+  channels_last: false
   optimizer:
     lr: 3.0e-3
     milestones: [300]

@@ -15,6 +15,9 @@ model:
   dropout: 0.1
   fc_grid: 8  # the 8x8 part maps of a 64 crop, unpooled
 task:
+  # NCHW, as the committed CPU-preset reports were trained (channels_last is 7-10 % faster here, but
+  # changes the rounding, so those seeds would no longer reproduce their numbers exactly)
+  channels_last: false
   codec:
     sigma: 1.0
   optimizer:

@@ -1,6 +1,6 @@
 _target_: handkit.tasks.detection.DetectionTask
 monitor: val/hand_ap       # checkpoint selection metric (maximised): side-agnostic AP@[.50:.95]
-channels_last: false      # train in the NHWC memory layout (handkit.tasks.base.HandTask; faster convolutions on CPU, reports/perf.md)
+channels_last: true       # train in the NHWC memory layout (handkit.tasks.base.HandTask): faster convolutions (reports/perf.md); the CPU presets keep NCHW
 codec:                     # training targets (handkit.codecs.centernet, handkit.codecs.heatmap)
   radius_rule: original    # CenterNet's Gaussian radius as published | corrected
   min_overlap: 0.7

@@ -1,7 +1,7 @@
 # Static gesture classification (paper B, SPEC §5, §7 recipe: lr 0.01, x0.1 every 10 of 50 epochs).
 _target_: handkit.tasks.gesture.GestureTask
 monitor: val/accuracy      # checkpoint selection metric (maximised)
-channels_last: false      # train in the NHWC memory layout (handkit.tasks.base.HandTask; faster convolutions on CPU, reports/perf.md)
+channels_last: true       # train in the NHWC memory layout (handkit.tasks.base.HandTask): faster convolutions (reports/perf.md); the CPU presets keep NCHW
 codec: {}                  # no target encoding: the crop is the data step
 loss:
   joint: false             # false: cross-entropy per stream (paper B); true: NLL of the fused output

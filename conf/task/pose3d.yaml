@@ -1,6 +1,6 @@
 _target_: handkit.tasks.pose3d.Pose3DTask
 monitor: val/auc_20_50     # checkpoint selection metric (maximised)
-channels_last: false      # train in the NHWC memory layout (handkit.tasks.base.HandTask; faster convolutions on CPU, reports/perf.md)
+channels_last: true       # train in the NHWC memory layout (handkit.tasks.base.HandTask): faster convolutions (reports/perf.md); the CPU presets keep NCHW
 codec:                     # training targets (handkit.codecs.heatmap)
   sigma: 2.0               # hand-joint heatmap Gaussian, heatmap px (heatmaps are input_size / 4)
 loss:
