@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from handkit.models._registry import register_model
-from handkit.models.hourglass import Residual, StackedHourglass
+from handkit.models.hourglass import Residual, StackedHourglass, max_pool2x2
 from handkit.skeleton import HAND_PARTS, NUM_HAND_JOINTS, PART_NAMES
 
 
@@ -42,7 +42,7 @@ class _ConvPool(nn.Module):
         self.residual = Residual(in_ch, out_ch)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.max_pool2d(self.residual(x), 2)
+        return max_pool2x2(self.residual(x))
 
 
 @register_model("pose3dnet")
