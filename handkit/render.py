@@ -1,9 +1,9 @@
 """Capsule z-buffer renderer: tapered capsules and flat convex polygons -> RGB, depth and label mask.
 
 Geometry is in the camera frame (mm; x right, y down, z forward), pinhole K (3, 3). Per primitive
-only the pixels of its projected bounding box are evaluated, vectorised with numpy (capsules with
-similar box sizes together, cv2 fills the polygons); visibility comes first, normals and shading once
-for the covered pixels. A capsule pixel's depth is the axis depth minus the capsule's half-thickness there, its
+only the pixels of its projected bounding box are evaluated: the capsules' depth test is one
+numba-compiled loop (:func:`_capsule_zbuffer`), cv2 fills the polygons; visibility comes first,
+normals and shading once for the covered pixels, vectorised with numpy. A capsule pixel's depth is the axis depth minus the capsule's half-thickness there, its
 normal comes from the screen-space offset to the axis; a polygon pixel's depth is the ray / plane
 intersection. Shading: Lambert + ambient + a Blinn specular term, one random light.
 :func:`compose` gives per frame:
@@ -17,6 +17,7 @@ intersection. Shading: Lambert + ambient + a Blinn specular term, one random lig
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import cv2
 import numpy as np
@@ -87,8 +88,7 @@ def _render(
     """Render capsules and polygons -> covered pixels (M,) flat indices in raster order, their shaded
     colour (3, M) float32 0..1, z-buffer (H, W) float32 mm (inf = empty), labels (H, W) uint8.
 
-    The depth of capsules with similar box sizes is computed together over one padded stack of boxes
-    (:func:`_capsule_depth`). The z-buffer then takes the capsules in list order and the polygons after
+    The z-buffer takes the capsules in list order (:func:`_capsule_zbuffer`) and the polygons after
     them, each claiming the pixels of its box where it is strictly nearer (a tie keeps the earlier
     primitive) and recording only its index there; normals and shading follow once, for the covered
     pixels.
@@ -125,21 +125,10 @@ def _render(
         ],
         np.float32,
     )
-    size = hi - lo
-    keep = np.flatnonzero(ok & (size > 0).all(1))
-    depth = {}  # capsule index -> z (h, w) float32 mm over its box, inf off the capsule
-    for g, (w, h) in _box_groups(size[keep]):
-        idx = keep[g]
-        z = _capsule_depth(lo[idx], w, h, params[:, idx], sphere[idx])
-        for j, (i, (sw, sh)) in enumerate(zip(idx.tolist(), size[idx].tolist())):
-            depth[i] = z[j, :sh, :sw]
+    keep = np.flatnonzero(ok & (hi > lo).all(1))
     zbuf = np.full((height, width), np.inf, np.float32)
     prim = np.full((height, width), -1, np.intp)  # primitive index, -1: empty
-    for i, (x0, y0, x1, y1) in zip(keep.tolist(), np.concatenate([lo, hi], 1)[keep].tolist()):
-        zsub = zbuf[y0:y1, x0:x1]
-        upd = depth[i] < zsub
-        np.copyto(zsub, depth[i], where=upd)
-        np.copyto(prim[y0:y1, x0:x1], i, where=upd)
+    _compiled_capsule_zbuffer()(keep, lo, hi, params, sphere, zbuf, prim)
     normals = np.zeros((n_caps + len(caps.polygons), 3))  # per primitive, polygons only (unit)
     for k, (verts, _, _) in enumerate(caps.polygons):
         _fill_polygon(verts, K, zbuf, prim, n_caps + k, normals[n_caps + k])
@@ -166,22 +155,11 @@ def _render(
     return covered, rgb_on, zbuf, lab.reshape(height, width)
 
 
-def _box_groups(size: np.ndarray) -> list[tuple[np.ndarray, tuple[int, int]]]:
-    """Group boxes (n, 2) of w, h px by the power-of-two class of both sides -> [(indices, (w, h))],
-    (w, h) the group's largest sides, which pad each member's side to less than twice its length."""
-    cls = np.ceil(np.log2(size)).astype(int)
-    key = cls[:, 0] * 64 + cls[:, 1]
-    order = np.argsort(key, kind="stable")
-    starts = np.flatnonzero(np.diff(key[order], prepend=-1))
-    pads = np.maximum.reduceat(size[order], starts, axis=0)
-    return list(zip(np.split(order, starts[1:]), map(tuple, pads.tolist())))
-
-
 def _axis_offsets(X: np.ndarray, Y: np.ndarray, p: np.ndarray, sphere: np.ndarray) -> tuple[np.ndarray, ...]:
     """A pixel's place relative to its capsule -> t, ex, ey, r, q, hz, float32 of the broadcast shape.
 
     X, Y: pixel minus axis start px; p (>= 8, ...) per-capsule parameters, rows as in
-    :func:`_capsule_depth`; sphere: True where t is 0. t in [0, 1]: the closest axis point (0 at a); ex, ey: offset from it,
+    :func:`_capsule_zbuffer`; sphere: True where t is 0. t in [0, 1]: the closest axis point (0 at a); ex, ey: offset from it,
     px; r: radius there, px; q = 1 - |e|^2 / r^2 (> 0 on the capsule); hz = sqrt(max(q, 0)), the
     normal's component towards the camera.
     """
@@ -202,25 +180,50 @@ def _axis_offsets(X: np.ndarray, Y: np.ndarray, p: np.ndarray, sphere: np.ndarra
     return t, ex, ey, r, q, hz
 
 
-def _capsule_depth(corner: np.ndarray, w: int, h: int, params: np.ndarray, sphere: np.ndarray) -> np.ndarray:
-    """Near-surface depth of n capsules over (h, w) px boxes -> z (n, h, w) float32 mm, inf off the capsule.
+@functools.cache
+def _compiled_capsule_zbuffer():
+    """:func:`_capsule_zbuffer` compiled by numba (on first use, so importing this module stays
+    cheap; the machine code is cached beside the module for later processes)."""
+    import numba
 
-    corner (n, 2) int: the boxes' top-left pixels; params (12, n) float32 per capsule: axis start px
-    (u, v), axis px (du, dv), axis / |axis|^2 (u, v; 0 for a sphere), radius px at a and its change to
-    b, depth mm at a and its change, radius mm at a and its change; sphere (n,) bool.
+    return numba.njit(cache=True, nogil=True)(_capsule_zbuffer)
+
+
+def _capsule_zbuffer(keep, lo, hi, params, sphere, zbuf, prim) -> None:
+    """z-buffer the capsules ``keep`` (indices, list order) into zbuf (H, W) float32 mm and prim
+    (H, W) intp in place: over each capsule's box [lo, hi) px, where its near-surface depth is
+    strictly less than zbuf, write the depth and the capsule's index (a tie keeps the earlier one).
+
+    params (12, n) float32 per capsule: axis start px (u, v), axis px (du, dv), axis / |axis|^2
+    (u, v; 0 for a sphere), radius px at a and its change to b, depth mm at a and its change,
+    radius mm at a and its change; sphere (n,) bool (t = 0 everywhere). The depth is the axis
+    depth at the closest axis point t minus the capsule's half-thickness there,
+    ``z(t) - R(t) sqrt(1 - |e|^2 / r(t)^2)``, evaluated in float32 in the order
+    :func:`_axis_offsets` uses, so it matches the normals computed from it.
     """
-    p = params[..., None, None]
-    X = (corner[:, 0, None] + np.arange(w)).astype(np.float32)[:, None, :] - p[0]  # (n, 1, w)
-    Y = (corner[:, 1, None] + np.arange(h)).astype(np.float32)[:, :, None] - p[1]  # (n, h, 1)
-    t, _, _, _, q, hz = _axis_offsets(X, Y, p, sphere[:, None, None])
-    z = t * p[9]
-    z += p[8]
-    t *= p[11]
-    t += p[10]
-    t *= hz
-    z -= t
-    np.copyto(z, np.inf, where=q <= 0)
-    return z
+    zero, one = np.float32(0.0), np.float32(1.0)
+    for i in keep:
+        u0, v0, du, dv, cu, cv = params[0, i], params[1, i], params[2, i], params[3, i], params[4, i], params[5, i]
+        r0, dr, z0, dz, big_r0, big_dr = (params[6, i], params[7, i], params[8, i], params[9, i],
+                                          params[10, i], params[11, i])
+        for y in range(lo[i, 1], hi[i, 1]):
+            yy = np.float32(y) - v0
+            for x in range(lo[i, 0], hi[i, 0]):
+                xx = np.float32(x) - u0
+                t = xx * cu + yy * cv
+                t = min(max(t, zero), one)
+                if sphere[i]:
+                    t = zero
+                ex = xx - t * du
+                ey = yy - t * dv
+                r = t * dr + r0
+                q = one - (ex * ex + ey * ey) / (r * r)
+                if q <= zero:
+                    continue  # off the capsule (a NaN q gives a NaN depth below: not drawn either)
+                z = t * dz + z0 - (t * big_dr + big_r0) * np.sqrt(q)
+                if z < zbuf[y, x]:
+                    zbuf[y, x] = z
+                    prim[y, x] = i
 
 
 def _fill_polygon(
