@@ -1,4 +1,4 @@
-"""``task.channels_last=true``: the network and every 4-D batch tensor are NHWC while fitting, and
+"""``task.channels_last=true``: the network's weights and inputs are NHWC while fitting, and
 it computes what the NCHW run computes: with one seed the first step's loss is the same up to
 convolution rounding (later steps drift apart: Adam's normalised update amplifies rounding in tiny
 gradients, so runs are compared where the maths is the same, not after training)."""
@@ -22,22 +22,24 @@ QUICK = ["experiment=pose3d_full", "test_after_fit=false", *TINY, "trainer.max_s
 
 
 class LayoutProbe(L.Callback):
-    """Records, at every training batch, whether the batch image and each 4-D weight are NHWC,
-    and each step's training loss."""
+    """Records, at every training batch, whether the network's input and each 4-D weight are
+    NHWC, and each step's training loss."""
 
     seen: ClassVar[list[tuple[bool, bool]]] = []
     losses: ClassVar[list[float]] = []
 
-    def on_train_batch_start(self, trainer, pl_module: HandTask, batch, batch_idx: int) -> None:
-        weights = [p for p in pl_module.model.parameters() if p.ndim == 4 and p.shape[-1] > 1]
-        LayoutProbe.seen.append((
-            batch["image"].is_contiguous(memory_format=torch.channels_last)
-            and not batch["image"].is_contiguous(),
-            all(w.is_contiguous(memory_format=torch.channels_last) and not w.is_contiguous() for w in weights),
-        ))
+    def on_fit_start(self, trainer, pl_module: HandTask) -> None:
+        self.inputs: list[bool] = []
+        pl_module.model.register_forward_pre_hook(lambda module, args: self.inputs.append(_nhwc(args[0])))
 
-    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
+    def on_train_batch_end(self, trainer, pl_module: HandTask, outputs, batch, batch_idx: int) -> None:
+        weights = [p for p in pl_module.model.parameters() if p.ndim == 4 and p.shape[-1] > 1]
+        LayoutProbe.seen.append((self.inputs[-1], all(_nhwc(w) for w in weights)))
         LayoutProbe.losses.append(float(outputs["loss"]))
+
+
+def _nhwc(t: torch.Tensor) -> bool:
+    return t.is_contiguous(memory_format=torch.channels_last) and not t.is_contiguous()
 
 
 def test_channels_last_training_runs_nhwc_and_computes_what_nchw_computes(tmp_path, synth_crops):

@@ -37,8 +37,7 @@ class HandTask(L.LightningModule, abc.ABC):
     layout) when testing starts; None (training) runs it as built.
 
     ``channels_last``: train (and validate) in the NHWC memory layout: the network's 4-D weights
-    and every 4-D floating tensor of each batch are stored channels-last from the start of
-    fitting. Same maths, a different summation order in the convolutions (results differ by
+    from the start of fitting and its 4-D floating inputs (:meth:`run_model`) are channels-last. Same maths, a different summation order in the convolutions (results differ by
     rounding); oneDNN's CPU convolutions and tensor-core GPUs run faster in it (the training
     rows of reports/perf.md).
     """
@@ -73,19 +72,17 @@ class HandTask(L.LightningModule, abc.ABC):
         return self.run_model(images)
 
     def run_model(self, x: Any) -> Any:
-        """The network on ``x``: as built, or on :attr:`inference` (inputs cast in, bf16 outputs
-        back as float32)."""
-        return self.model(x) if self.inference is None else self.inference.run(self.model, x)
+        """The network on ``x``: as built (4-D inputs made NHWC under ``channels_last``), or on
+        :attr:`inference` (inputs cast in, bf16 outputs back as float32)."""
+        if self.inference is not None:
+            return self.inference.run(self.model, x)
+        if self.channels_last:
+            x = map_floating_tensors(x, lambda t: t.contiguous(memory_format=torch.channels_last) if t.ndim == 4 else t)
+        return self.model(x)
 
     def on_fit_start(self) -> None:
         if self.channels_last:
             self.model.to(memory_format=torch.channels_last)
-
-    def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
-        if self.channels_last and self.inference is None:
-            return map_floating_tensors(batch, lambda t: t.contiguous(memory_format=torch.channels_last)
-                                if t.ndim == 4 else t)
-        return batch
 
     def on_test_start(self) -> None:
         if self.inference is not None:  # after Lightning restored the checkpoint's weights
