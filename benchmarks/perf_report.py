@@ -73,6 +73,10 @@ def models_section(models: dict) -> list[str]:
         speedup = mine["eager fp32"] / mine[best]
         lines.append(f"| {model} | {1e3 * mine['eager fp32']:.0f} | {best} | {1e3 * mine[best]:.0f} | "
                      f"{speedup:.1f}× | {yes_no(speedup >= SPEEDUP_GOAL)} |")
+    if not models.get("native_bf16"):
+        lines += ["", ("This CPU has no native bf16 (no AMX / AVX512-BF16), so the bf16 path is not timed: emulated "
+                       "bf16 is slower than fp32 here, and `precision=auto` picks fp32. The fastest path left is an "
+                       "fp32 one, whose gain over eager comes from the layout and the graph optimiser alone.")]
     misses = [r for r in rows if r["ratio_per_flop"] < RATIO_GOAL and "top_ops_ms" in r]
     if misses:
         lines += ["", ("Where the time goes on the paths below the goal (profiled top operators, ms per call, "
@@ -147,7 +151,29 @@ def accuracy_section(models: dict) -> list[str]:
     return lines
 
 
-def capture_section(capture: dict | None) -> list[str]:
+def capture_floor_line(capture: dict, models: dict) -> str | None:
+    """The compute floor of the paper-size chain on this machine: the networks' FLOPs at the best
+    measured matmul rate (the practical peak), against the goal."""
+    flops = {r["model"]: r["flops"]["ours"] for r in models["inference"]}
+    peaks = [r["peak_flops_per_s"].get("bf16" if models.get("native_bf16") else "fp32") for r in models["inference"]]
+    peaks = [p for p in peaks if p]
+    if "3DHandPoseNet" not in flops or not peaks:
+        return None
+    peak = max(peaks)
+    parts = []
+    for det in ("CenterNet", "DuHandLocNet"):
+        if det in flops:
+            total = flops[det] + 2 * flops["3DHandPoseNet"]
+            parts.append(f"{det} + two crops {total / 1e9:.0f} GFLOP -> at least {1e3 * total / peak:.0f} ms")
+    if not parts:
+        return None
+    kind = "bf16" if models.get("native_bf16") else "fp32"
+    return (f"Compute floor at paper size on this machine (the networks' FLOPs at the best {kind} 2048² matmul rate "
+            f"measured, {peak / 1e9:.0f} GFLOP/s, i.e. every convolution at the matmul peak): " + "; ".join(parts)
+            + f", against the {1e3 * capture['goal_s']:.0f} ms goal.")
+
+
+def capture_section(capture: dict | None, models: dict | None = None) -> list[str]:
     lines = ["", "## Capture -> command", ""]
     if capture is None:
         return lines + ["Not measured (run benchmarks/bench_capture.py)."]
@@ -166,6 +192,9 @@ def capture_section(capture: dict | None) -> list[str]:
         goal = yes_no(m["whole"] <= capture["goal_s"]) if size == "paper" else "–"
         lines.append(f"| {size} | {det} | {c['path']} | {1e3 * m['detect']:.0f} | {1e3 * m['pose']:.0f} | "
                      f"{1e3 * m['command']:.2f} | {1e3 * m['whole']:.0f} | {1e3 * c['p90_s']:.0f} | {goal} |")
+    floor = capture_floor_line(capture, models) if models else None
+    if floor:
+        lines += ["", floor]
     return lines
 
 
@@ -180,9 +209,22 @@ def teleop_section(teleop: dict | None) -> list[str]:
     for name, f in teleop["frames"].items():
         goal = yes_no(f["median_ms"] <= teleop["goal_frame_ms"]) if f["arms"] == 2 else "–"
         lines.append(f"| {name} | {f['arms']} | {f['median_ms']:.2f} | {f['p90_ms']:.2f} | {goal} |")
-    lines += ["", "| scenario | × real time | goal met |", "| --- | ---: | --- |"]
+    frames = [f for f in teleop["frames"].values() if "mapping_median_ms" in f]
+    if frames:
+        lines += ["", "Of each frame's median, the mapping (`TeleopMapper.step`) takes " + ", ".join(
+            f"{f['mapping_median_ms']:.2f} ms ({f['arms']} arm{'s' if f['arms'] > 1 else ''})" for f in frames)
+            + "; the rest is the DLS IK step per arm."]
+    lines += ["", "| scenario | × real time | goal met | time in `mj_step` | physics alone, × real time |",
+              "| --- | ---: | --- | ---: | ---: |"]
     for name, sim in teleop["sim"].items():
-        lines.append(f"| {name} | {sim['realtime']:.1f} | {yes_no(sim['realtime'] >= teleop['goal_realtime'])} |")
+        share = sim.get("physics_share")
+        extra = (f"{100 * share:.0f} % | {sim['realtime'] / share:.1f}" if share else "– | –")
+        lines.append(f"| {name} | {sim['realtime']:.1f} | {yes_no(sim['realtime'] >= teleop['goal_realtime'])} | {extra} |")
+    if any(s.get("physics_share") for s in teleop["sim"].values()):
+        lines += ["", ("*Physics alone* is the real-time factor if mapping, IK and logging took no time: where it is "
+                       "itself near or below the goal, the physics settings that set the scores (2 ms steps, elliptic "
+                       "cones, impratio 10, noslip iterations, condim 4 contacts; ROBOT.md §5) bound the loop on this "
+                       "machine, not handkit's Python.")]
     return lines
 
 
@@ -197,7 +239,15 @@ def synth_section(synth: dict | None) -> list[str]:
     for kind, r in synth["kinds"].items():
         lines.append(f"| {kind} | {r['write_wall']:.0f} | {r['write_cpu']:.0f} | {r['render_cpu']:.0f} | "
                      f"{yes_no(r['write_cpu'] >= synth['goal_fps'])} |")
+    lines += ["", "Per frame (CPU ms): " + "; ".join(
+        f"{kind} render {1e3 / r['render_cpu']:.1f}, writing (RGB, depth and mask PNGs + Parquet) "
+        f"{1e3 / r['write_cpu'] - 1e3 / r['render_cpu']:.1f}" for kind, r in synth["kinds"].items()) + "."]
     return lines
+
+
+def _cpu(machine: str) -> str:
+    """A machine line without its load average (the part that names the machine)."""
+    return machine.split("; load average")[0]
 
 
 def main() -> int:
@@ -208,10 +258,14 @@ def main() -> int:
     lines = ["# Performance", "",
              ("Generated by `python benchmarks/perf_report.py` (`make bench`) from `benchmarks/results/*.json`. "
               "Goals: issue 15. Each section names the command that measured it.")]
+    capture, teleop, synth = load("capture"), load("teleop"), load("synth")
     lines += [""] + models_section(models) + train_section(models) + accuracy_section(models)
-    lines += capture_section(load("capture")) + teleop_section(load("teleop")) + synth_section(load("synth"))
+    lines += capture_section(capture, models) + teleop_section(teleop) + synth_section(synth)
     lines += ["", (f"{models['machine']} torch {models['versions']['torch']}, onnxruntime "
-              f"{models['versions']['onnxruntime']}, timm {models['versions']['timm']}."), ""]
+              f"{models['versions']['onnxruntime']}, timm {models['versions']['timm']}.")]
+    others = {name: r["machine"] for name, r in (("capture", capture), ("teleop", teleop), ("synth", synth))
+              if r and _cpu(r["machine"]) != _cpu(models["machine"])}
+    lines += [f"The {name} section was measured on another machine: {m}" for name, m in others.items()] + [""]
     OUT.parent.mkdir(exist_ok=True)
     tmp = OUT.with_suffix(".md.tmp")
     tmp.write_text("\n".join(lines), encoding="utf-8")
