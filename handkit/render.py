@@ -3,9 +3,9 @@
 Geometry is in the camera frame (mm; x right, y down, z forward), pinhole K (3, 3). Per primitive
 only the pixels of its projected bounding box are evaluated: the capsules' depth test is one
 numba-compiled loop (:func:`_capsule_zbuffer`), cv2 fills the polygons; visibility comes first,
-normals and shading once for the covered pixels, vectorised with numpy. A capsule pixel's depth is the axis depth minus the capsule's half-thickness there, its
-normal comes from the screen-space offset to the axis; a polygon pixel's depth is the ray / plane
-intersection. Shading: Lambert + ambient + a Blinn specular term, one random light.
+normals and shading once for the covered pixels, vectorised with numpy. A capsule pixel's depth is
+the axis depth minus the capsule's half-thickness there, its normal comes from the screen-space
+offset to the axis; a polygon pixel's depth is the ray / plane intersection. Shading: Lambert + ambient + a Blinn specular term, one random light.
 :func:`compose` gives per frame:
 
 - RGB uint8 (H, W, 3), shaded primitives over a random background, slightly blurred + noise.
