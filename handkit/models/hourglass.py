@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from torch import nn
 
 
-def _fast_path(x: torch.Tensor) -> bool:
+def _fast_path() -> bool:
     """True where an inference-only formulation may replace the autograd one: no autograd, no
     tracing / ONNX export (the exported graph keeps the standard operators)."""
     return not (torch.is_grad_enabled() or torch.jit.is_tracing() or torch.onnx.is_in_onnx_export())
@@ -28,7 +28,7 @@ def max_pool2x2(x: torch.Tensor) -> torch.Tensor:
     128x64x64 on 2 cores); with autograd (training keeps its gradient routing) and in NHWC, where
     ``max_pool2d`` is already fast, it is ``max_pool2d``.
     """
-    if _fast_path(x) and x.is_contiguous() and x.shape[-2] % 2 == 0 and x.shape[-1] % 2 == 0:
+    if _fast_path() and x.is_contiguous() and x.shape[-2] % 2 == 0 and x.shape[-1] % 2 == 0:
         return torch.maximum(torch.maximum(x[..., ::2, ::2], x[..., 1::2, ::2]),
                              torch.maximum(x[..., ::2, 1::2], x[..., 1::2, 1::2]))
     return F.max_pool2d(x, 2)
@@ -50,7 +50,7 @@ def upsample_add(x: torch.Tensor, low: torch.Tensor) -> torch.Tensor:
     keeps.
     """
     b, c, h, w = low.shape
-    if _fast_path(x) and x.shape == (b, c, 2 * h, 2 * w):
+    if _fast_path() and x.shape == (b, c, 2 * h, 2 * w):
         if x.is_contiguous():
             return (x.view(b, c, h, 2, w, 2) + low.reshape(b, c, h, 1, w, 1)).view(x.shape)
         if x.is_contiguous(memory_format=torch.channels_last):

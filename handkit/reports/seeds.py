@@ -167,6 +167,12 @@ def seeds_label(group: Sequence[dict[str, Any]]) -> str:
     return f"{len(group)} (seed{'s' if len(group) > 1 else ''} {shown})"
 
 
+def welch_p(a: Sequence[float], b: Sequence[float]) -> float:
+    """Two-sided p of Welch's t-test of two rows' per-seed values (:data:`RULE`); nan where the
+    test is undefined (identical values)."""
+    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
 def versus_baseline(row: Stat, base: Stat | None, is_baseline: bool = False, higher_is_better: bool = True,
                     places: int = 3) -> str:
     """The row's difference to the baseline (``places`` decimals) and whether it exceeds the seed
@@ -179,7 +185,7 @@ def versus_baseline(row: Stat, base: Stat | None, is_baseline: bool = False, hig
     text = f"{diff:+.{places}f}"
     if row.n < 2 or base.n < 2:
         return f"{text}; n=1, no spread" if row.n < 2 else f"{text}; baseline n=1, no spread"
-    p = stats.ttest_ind(row.finite, base.finite, equal_var=False).pvalue
+    p = welch_p(row.finite, base.finite)
     if not math.isfinite(p):
         return f"{text}; identical values, no spread"
     if p >= ALPHA:
@@ -203,7 +209,7 @@ def order_step(lower: Sequence[float], higher: Sequence[float]) -> tuple[str, st
     diff = sum(hi) / len(hi) - sum(lo) / len(lo)
     if len(lo) < 2 or len(hi) < 2:
         return "unresolved", f"{diff:+.3f}, n=1: no spread"
-    p = stats.ttest_ind(hi, lo, equal_var=False).pvalue
+    p = welch_p(hi, lo)
     if not math.isfinite(p):
         return "unresolved", f"{diff:+.3f}, identical values"
     if p >= ALPHA:

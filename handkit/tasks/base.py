@@ -37,9 +37,10 @@ class HandTask(L.LightningModule, abc.ABC):
     layout) when testing starts; None (training) runs it as built.
 
     ``channels_last``: train (and validate) in the NHWC memory layout: the network's 4-D weights
-    from the start of fitting and its 4-D floating inputs (:meth:`run_model`) are channels-last. Same maths, a different summation order in the convolutions (results differ by
-    rounding); oneDNN's CPU convolutions and tensor-core GPUs run faster in it (the training
-    rows of reports/perf.md).
+    from the start of fitting and its 4-D floating inputs (:meth:`run_model`) are channels-last.
+    Same maths, a different summation order in the convolutions (results differ by rounding);
+    oneDNN's CPU convolutions and tensor-core GPUs run faster in it (the training rows of
+    reports/perf.md).
     """
 
     inference: InferencePath | None = None
