@@ -120,7 +120,7 @@ def _synth(args: argparse.Namespace, console: Console) -> int:
         _say(console, "handkit.data.synth is not available in this installation", "red")
         return 1
     generate_dataset(args.out, args.n, seed=args.seed, kind=args.kind, image_size=args.size,
-                     max_tilt_deg=args.max_tilt, force=args.force)
+                     max_tilt_deg=args.max_tilt, renderer=args.renderer, force=args.force)
     _say(console, f"wrote {args.n} synthetic {args.kind} samples to {args.out}")
     return 0
 
@@ -134,6 +134,9 @@ def _add_synth(sub: argparse._SubParsersAction) -> None:
                    help="hand crops, hand crops with the gesture presets in turn, or full scenes")
     p.add_argument("--size", type=int, default=256, help="image size, px")
     p.add_argument("--max-tilt", type=float, default=None, help="crops, gestures: limit views to palm/back within this tilt, deg (default: any rotation)")
+    p.add_argument("--renderer", choices=("capsule", "mesh"), default="capsule",
+                   help="capsule: fast flat-shaded capsules; mesh: skinned hand surface, random lights and "
+                        "shadows, textured cluttered backgrounds, camera noise / blur / JPEG (realistic training data)")
     _add_force(p)
     p.set_defaults(func=_synth)
 

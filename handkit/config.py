@@ -76,6 +76,12 @@ def if_gpu(on_gpu: Any, otherwise: Any) -> Any:
     return on_gpu if torch.cuda.is_available() else otherwise
 
 
+def renderer_suffix(renderer: str) -> str:
+    """``${handkit_renderer_suffix:mesh}``: the synthetic data folder's suffix for its renderer
+    (none for the default capsule renderer, so existing folders keep their names)."""
+    return "" if renderer == "capsule" else f"_{renderer}"
+
+
 def register_resolvers() -> None:
     """Register the ``${handkit_*:}`` resolvers the YAML files use (idempotent)."""
     if not OmegaConf.has_resolver("handkit_cpu_precision"):
@@ -90,6 +96,8 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("handkit_gesture_classes", gesture_num_classes)
     if not OmegaConf.has_resolver("handkit_if_gpu"):  # trainer/ddp.yaml: GPU settings, or the CPU ones
         OmegaConf.register_new_resolver("handkit_if_gpu", if_gpu)
+    if not OmegaConf.has_resolver("handkit_renderer_suffix"):  # conf/data/*synth*.yaml folder names
+        OmegaConf.register_new_resolver("handkit_renderer_suffix", renderer_suffix)
 
 
 def compose_config(config_name: str, overrides: list[str]) -> DictConfig:

@@ -1,7 +1,7 @@
 # Synthetic RGB-D gesture crops (handkit.data.synth, kind=gestures: the presets in turn), generated
 # on first use: the gesture classifier's embedded default data.
 _target_: handkit.data.gesture_datamodule.GestureDataModule
-root: ${paths.data_dir}/synth_gestures_${data.synth.image_size}_n${data.synth.n}_s${data.synth.seed}_tilt${data.synth.max_tilt_deg}
+root: ${paths.data_dir}/synth_gestures_${data.synth.image_size}_n${data.synth.n}_s${data.synth.seed}_tilt${data.synth.max_tilt_deg}${handkit_renderer_suffix:${data.synth.renderer}}
 classes: synth_presets     # handkit.hand.gestures.CLASS_SETS: synth_presets | table2 | fingerspelling24 | paper_b33
 batch_size: 64
 num_workers: 2
@@ -24,3 +24,4 @@ synth:
   kind: gestures
   image_size: 128
   max_tilt_deg: 30
+  renderer: capsule      # capsule: fast, flat-shaded; mesh: skinned hands, lights, shadows, clutter, camera noise

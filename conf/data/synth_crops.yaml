@@ -1,6 +1,6 @@
 # Synthetic RGB-D hand crops (handkit.data.synth), generated on first use.
 _target_: handkit.data.datamodule.Pose3DDataModule
-root: ${paths.data_dir}/synth_crops_${data.synth.image_size}_n${data.synth.n}_s${data.synth.seed}_tilt${data.synth.max_tilt_deg}
+root: ${paths.data_dir}/synth_crops_${data.synth.image_size}_n${data.synth.n}_s${data.synth.seed}_tilt${data.synth.max_tilt_deg}${handkit_renderer_suffix:${data.synth.renderer}}
 batch_size: 8
 num_workers: 2
 input_size: 256
@@ -23,3 +23,4 @@ synth:
   kind: crops
   image_size: 256
   max_tilt_deg: null     # null: any hand orientation; a number: palm/back views within that tilt
+  renderer: capsule      # capsule: fast, flat-shaded; mesh: skinned hands, lights, shadows, clutter, camera noise

@@ -1,7 +1,7 @@
 # Synthetic RGB-D upper-body scenes with two hands and a body (handkit.data.synth), generated on first use.
 # Any converted detection dataset works the same way: data.root=data/egohands data.synth=null.
 _target_: handkit.data.detection_datamodule.DetectionDataModule
-root: ${paths.data_dir}/synth_scenes_${data.synth.image_size}_n${data.synth.n}_s${data.synth.seed}
+root: ${paths.data_dir}/synth_scenes_${data.synth.image_size}_n${data.synth.n}_s${data.synth.seed}${handkit_renderer_suffix:${data.synth.renderer}}
 batch_size: 32
 num_workers: 2
 input_size: 512
@@ -22,3 +22,4 @@ synth:
   n: 10000
   seed: 0
   image_size: 256
+  renderer: capsule      # capsule: fast, flat-shaded; mesh: skinned hands, lights, shadows, clutter, camera noise

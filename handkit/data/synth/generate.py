@@ -20,7 +20,7 @@ from rich.progress import track
 
 from handkit.checks import check_number
 from handkit.data import schema
-from handkit.data.synth.render import Frame, render_crop, render_scene
+from handkit.data.synth.render import RENDERERS, Frame, render_crop, render_scene
 from handkit.hand.gestures import GESTURE_NAMES, GESTURE_VOCAB
 from handkit.skeleton import BODY_FORMAT
 
@@ -117,16 +117,18 @@ def render_sample(
     image_size: int = 256,
     split_fractions: Sequence[float] = (0.8, 0.1, 0.1),
     max_tilt_deg: float | None = None,
+    renderer: str = "capsule",
 ) -> tuple[str, Frame]:
-    """Render sample ``index`` of the dataset with ``seed`` -> (split, frame); no files written."""
+    """Render sample ``index`` of the dataset with ``seed`` -> (split, frame); no files written.
+    ``renderer``: "capsule" or "mesh" (:mod:`handkit.data.synth.render`)."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     rng = np.random.default_rng([seed, index])
     split = _split(rng.random(), split_fractions)
     if kind == "scenes":
-        return split, render_scene(rng, image_size)
+        return split, render_scene(rng, image_size, renderer=renderer)
     gesture = GESTURE_NAMES[index % len(GESTURE_NAMES)] if kind == "gestures" else None
-    return split, render_crop(rng, image_size, max_tilt_deg, gesture)
+    return split, render_crop(rng, image_size, max_tilt_deg, gesture, renderer)
 
 
 #: largest synthetic image side, px (a 4096 px RGB-D sample is about 100 MB of PNGs), and sample count
@@ -134,10 +136,13 @@ MAX_IMAGE_SIZE = 4096
 MAX_SAMPLES = 10_000_000
 
 
-def check_synth_settings(n: int, kind: str, image_size: int, max_tilt_deg: float | None) -> None:
+def check_synth_settings(n: int, kind: str, image_size: int, max_tilt_deg: float | None,
+                         renderer: str = "capsule") -> None:
     """ValueError naming the setting when a synthetic-data setting is out of range."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    if renderer not in RENDERERS:
+        raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}")
     check_number("n (number of samples)", n, 1, MAX_SAMPLES, integer=True)
     check_number("image_size (px)", image_size, 32, MAX_IMAGE_SIZE, integer=True)
     if max_tilt_deg is not None:
@@ -154,6 +159,7 @@ def generate_dataset(
     image_size: int = 256,
     split_fractions: Sequence[float] = (0.8, 0.1, 0.1),
     max_tilt_deg: float | None = None,
+    renderer: str = "capsule",
     progress: bool = True,
     force: bool = False,
 ) -> Path:
@@ -163,9 +169,11 @@ def generate_dataset(
 
     max_tilt_deg (crops, gestures): None draws hand orientations uniformly over all rotations; a number
     limits them to palm / back views tilted at most that much (an easier set for short CPU runs).
+    renderer: "capsule" (fast, flat) or "mesh" (skinned hands, lights, shadows, textured clutter,
+    a camera pipeline: the realistic training data), see :mod:`handkit.data.synth.render`.
     ``out`` must be absent, empty or an earlier handkit output (``force`` replaces any folder).
     """
-    check_synth_settings(n, kind, image_size, max_tilt_deg)
+    check_synth_settings(n, kind, image_size, max_tilt_deg, renderer)
     _split(0.0, split_fractions)
     dataset = f"synth_{kind}"
     samples, instances, bodies = [], [], []
@@ -173,7 +181,7 @@ def generate_dataset(
         for sub in ("images", "depth", "mask"):
             (tmp / sub).mkdir()
         for i in track(range(n), description=f"{dataset} ({n})", disable=not progress):
-            split, frame = render_sample(seed, i, kind, image_size, split_fractions, max_tilt_deg)
+            split, frame = render_sample(seed, i, kind, image_size, split_fractions, max_tilt_deg, renderer)
             name = f"{i:06d}.png"
             cv2.imwrite(str(tmp / "images" / name), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), _PNG_RGB)
             cv2.imwrite(str(tmp / "depth" / name), frame.depth, _PNG)
@@ -195,6 +203,7 @@ def generate_dataset(
                 "n": n,
                 "image_size": image_size,
                 "max_tilt_deg": max_tilt_deg,
+                "renderer": renderer,
                 "split_fractions": list(map(float, split_fractions)),
             },
             gesture_vocab=GESTURE_VOCAB,

@@ -1,31 +1,49 @@
 """The two synthetic frame compositions: a hand crop with a forearm stub, and an upper body with two hands.
 
-Scenes are drawn with the capsule renderer (:mod:`handkit.render`; camera frame, mm) and labelled
-per hand: kp3d (21, 3) mm, kp2d (21, 2) px, joint visibility states, mask box. Mask labels:
-0 background, 1 body (forearm stub in crops; head/torso/arms in scenes), 2 left hand, 3 right hand.
+Two renderers draw them (``renderer``), with the same poses, cameras and labels:
+
+- ``"capsule"``: the capsule renderer (:mod:`handkit.render`), fast and exact, flat backgrounds;
+- ``"mesh"``: the skinned hand surface (:mod:`handkit.hand.mesh`) through the triangle renderer
+  (:mod:`handkit.render_mesh`), randomised skin, one to three lights with shadows, textured and
+  cluttered backgrounds and a camera pipeline (:mod:`handkit.data.synth.appearance`); the body of
+  a scene stays capsules.
+
+Frames are in the camera frame (mm) and labelled per hand: kp3d (21, 3) mm, kp2d (21, 2) px, joint
+visibility states, mask box. Mask labels: 0 background, 1 body (forearm in crops; head/torso/arms
+in scenes), 2 left hand, 3 right hand.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 
+from handkit import render_mesh
+from handkit.data.synth import appearance, materials
 from handkit.data.synth import body as body_model
 from handkit.hand.gestures import sample_articulation
 from handkit.hand.kinematics import FINGER_CHAINS, SCALE_RANGE, forward_kinematics
+from handkit.hand.mesh import REGION_FOREARM, hand_template, pose_mesh
 from handkit.hand.shape import FOREARM_STUB, JOINT_RADII, PART_NAIL, WRIST_RADIUS, hand_capsules, palm_faces
 from handkit.render import (
+    LABEL_BACKGROUND,
     LABEL_BODY,
     LABEL_LEFT,
     LABEL_RIGHT,
     SIDE_LABELS,
     Capsules,
+    _render,
+    background_depth,
     compose,
     mask_box,
     project,
 )
 from handkit.rotations import quat_to_rotmat, rot_z
+
+#: The renderers a frame can be drawn with (see the module docstring).
+RENDERERS = ("capsule", "mesh")
 
 #: Depth slack (mm) of the visibility test: a joint is visible when the z-buffer at its pixel lies
 #: between the joint's depth minus its tissue radius minus this and the joint's depth plus this.
@@ -131,16 +149,103 @@ def joint_radii(scale: float) -> np.ndarray:
 
 def posed_hand(
     rng: np.random.Generator, side: str, scale: float, detail: bool = True, gesture: str | None = None
-) -> tuple[str, np.ndarray, tuple]:
+) -> tuple[str, np.ndarray, tuple, np.ndarray]:
     """A hand in its own frame holding ``gesture`` (None: a uniformly drawn preset) with random
-    articulation noise -> (gesture, joints (21, 3), (capsules, palm faces))."""
+    articulation noise -> (gesture, joints (21, 3), (capsules, palm faces), angles (5, 4) deg)."""
     gesture, angles = sample_articulation(rng, gesture)
     joints, frames = forward_kinematics(angles, scale, side)
     return (
         gesture,
         joints,
         (hand_capsules(joints, frames, scale, side, detail), palm_faces(scale, side)),
+        angles,
     )
+
+
+@dataclasses.dataclass
+class MeshHand:
+    """One skinned hand placed in the camera frame: vertices (V, 3) mm, normals (V, 3), faces (F, 3),
+    linear albedo (V, 3), mask label per vertex (V,) uint8 (the forearm: :data:`LABEL_BODY`)."""
+
+    vertices: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    albedo: np.ndarray
+    label: np.ndarray
+
+
+def mesh_hand(
+    rng: np.random.Generator, angles: np.ndarray, scale: float, side: str, R: np.ndarray, t: np.ndarray,
+    skin: np.ndarray, sleeve: np.ndarray | None,
+) -> MeshHand:
+    """Skin the template to ``angles`` at ``scale``, place it (camera = R hand + t), colour it."""
+    template = hand_template()
+    v, n, faces = pose_mesh(template, angles, scale, side)
+    label = np.where(template.region == REGION_FOREARM, LABEL_BODY, SIDE_LABELS[side]).astype(np.uint8)
+    albedo = materials.skin_albedo(rng, template, skin, sleeve)
+    return MeshHand(v @ R.T + t, n @ R.T, faces, albedo, label)
+
+
+def compose_mesh(
+    rng: np.random.Generator, hands: list[MeshHand], body: Capsules | None, K: np.ndarray, height: int, width: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Render skinned hands (and a capsule body) over a textured background -> rgb uint8, depth
+    uint16 mm, mask uint8, z-buffer float32 mm (inf = empty), as :func:`handkit.render.compose`.
+
+    The hands are shaded by :func:`handkit.render_mesh.shade_skin` under random lights, the first
+    casting shadows; exposure follows the hands' median brightness; the camera pipeline of
+    :func:`handkit.data.synth.appearance.camera_effects` is applied last (it moves no pixel).
+    """
+    offsets = np.cumsum([0] + [len(h.vertices) for h in hands])
+    verts = np.concatenate([h.vertices for h in hands])
+    faces = np.concatenate([h.faces + o for h, o in zip(hands, offsets)]).astype(np.int32)
+    normals = np.concatenate([h.normals for h in hands])
+    albedo = np.concatenate([h.albedo for h in hands])
+    vlabel = np.concatenate([h.label for h in hands])
+    light = materials.random_lighting(rng)
+    zbuf, tri, bary = render_mesh.rasterize(verts, faces, K, height, width)
+    mask = np.zeros((height, width), np.uint8)
+    rgb_lin = np.zeros((height, width, 3), np.float32)
+    if body is not None:
+        covered, body_rgb, body_z, body_mask = _render(body, K, height, width, light.directions[0], 0.35)
+        nearer = body_z < zbuf
+        zbuf = np.where(nearer, body_z, zbuf)
+        tri[nearer] = -1
+        mask[nearer] = body_mask[nearer]
+        body_lin = np.zeros((height * width, 3), np.float32)
+        body_lin[covered] = materials.to_linear(body_rgb.T)
+        rgb_lin[nearer] = body_lin.reshape(height, width, 3)[nearer]
+    on = tri >= 0
+    ys, xs = np.nonzero(on)
+    corner = faces[tri[ys, xs]]  # (M, 3) vertex indices
+    w = bary[ys, xs].astype(np.float64)[:, :, None]
+    points = (verts[corner] * w).sum(1)
+    nrm = (normals[corner] * w).sum(1)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-9)
+    alb = (albedo[corner] * w).sum(1)
+    mask[ys, xs] = vlabel[np.take_along_axis(corner, w[:, :, 0].argmax(1)[:, None], 1)[:, 0]]
+    lit = render_mesh.shadow_factor(points, nrm, render_mesh.shadow_map(verts, faces, light.directions[0]))
+    radiance = render_mesh.shade_skin(alb, nrm, points, light.directions, light.colors, light.ambient,
+                                      light.shininess, light.specular, light.wrap, lit)
+    rgb_lin[ys, xs] = radiance
+    hand_px = np.isin(mask[ys, xs], (LABEL_LEFT, LABEL_RIGHT))
+    level = np.median(radiance[hand_px].mean(1)) if hand_px.any() else 0.2
+    exposure = materials.to_linear(np.array(rng.uniform(0.45, 0.75))) / max(float(level), 1e-4)
+    fg = np.power(np.clip(rgb_lin * exposure, 0.0, 1.0), 1.0 / materials.GAMMA)
+    rgb = appearance.background_texture(rng, height, width)
+    appearance.add_distractors(rng, rgb)
+    fg_on = mask != LABEL_BACKGROUND
+    alpha = cv2.GaussianBlur(fg_on.astype(np.float32), (3, 3), 0.5)[..., None]  # soft silhouette edges
+    alpha = np.where(fg_on[..., None], np.maximum(alpha, 0.5), alpha)
+    fg8 = (fg * 255.0).astype(np.float32)
+    fg8 = np.where(fg_on[..., None], fg8, cv2.dilate(fg8, np.ones((3, 3), np.uint8)))
+    rgb = np.clip(alpha * fg8 + (1 - alpha) * rgb, 0, 255).astype(np.uint8)
+    rgb = appearance.camera_effects(rng, rgb)
+    fgz = zbuf[fg_on]
+    depth = background_depth(rng, height, width, float(fgz.max()) if fgz.size else 500.0)
+    np.copyto(depth, zbuf, where=fg_on)
+    depth = np.minimum(np.rint(depth), 65535).astype(np.uint16)
+    return rgb, depth, mask, zbuf
 
 
 def _add_hand(
@@ -179,17 +284,24 @@ def tilted_rotation(rng: np.random.Generator, max_tilt_deg: float) -> np.ndarray
     return rot_z(roll) @ tilt_R @ base
 
 
+def _check_renderer(renderer: str) -> None:
+    if renderer not in RENDERERS:
+        raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}")
+
+
 def render_crop(rng: np.random.Generator, size: int, max_tilt_deg: float | None = None,
-                gesture: str | None = None) -> Frame:
+                gesture: str | None = None, renderer: str = "capsule") -> Frame:
     """One right or left hand with a forearm stub, roughly filling a size x size crop.
 
     max_tilt_deg: None draws the hand's orientation uniformly over all rotations; a number limits
     it to palm / back views within that tilt (see :func:`tilted_rotation`). gesture: the preset
-    held (None: drawn uniformly); articulation noise is added either way.
+    held (None: drawn uniformly); articulation noise is added either way. renderer: one of
+    :data:`RENDERERS`; the pose, camera and placement draws are the same for both.
     """
+    _check_renderer(renderer)
     side = "left" if rng.random() < 0.5 else "right"
     scale = rng.uniform(*SCALE_RANGE)
-    gesture, joints, geometry = posed_hand(rng, side, scale, gesture=gesture)
+    gesture, joints, geometry, angles = posed_hand(rng, side, scale, gesture=gesture)
     while True:  # avoid views straight down the forearm, which would hide the hand
         R = random_rotation(rng) if max_tilt_deg is None else tilted_rotation(rng, max_tilt_deg)
         if R[2, 1] < 0.4:  # forearm direction -y_h has camera z > -0.4
@@ -203,27 +315,35 @@ def render_crop(rng: np.random.Generator, size: int, max_tilt_deg: float | None 
     du, dv = rng.uniform(-0.06, 0.06, 2) * size
     t = np.array([du * z / K[0, 0] - centre[0], dv * z / K[1, 1] - centre[1], z - centre[2]])
     skin = skin_color(rng)
-    caps = Capsules()
-    _add_hand(caps, geometry, R, t, skin, SIDE_LABELS[side])
-    end, r0, r1 = FOREARM_STUB
-    sleeve = rng.uniform(0.05, 0.95, 3) if rng.random() < 0.5 else skin
-    caps.add(t, (end * scale) @ R.T + t, r0 * scale, r1 * scale, sleeve, LABEL_BODY)
-    rgb, depth, mask, zbuf = compose(rng, caps, K, size, size)
+    if renderer == "mesh":
+        sleeve = materials.cloth_color(rng) if rng.random() < 0.6 else None
+        hand = mesh_hand(rng, angles, scale, side, R, t, skin, sleeve)
+        rgb, depth, mask, zbuf = compose_mesh(rng, [hand], None, K, size, size)
+    else:
+        caps = Capsules()
+        _add_hand(caps, geometry, R, t, skin, SIDE_LABELS[side])
+        end, r0, r1 = FOREARM_STUB
+        sleeve = rng.uniform(0.05, 0.95, 3) if rng.random() < 0.5 else skin
+        caps.add(t, (end * scale) @ R.T + t, r0 * scale, r1 * scale, sleeve, LABEL_BODY)
+        rgb, depth, mask, zbuf = compose(rng, caps, K, size, size)
     kp3d = joints @ R.T + t
     hand = _finish_hand(side, gesture, kp3d, scale, K, zbuf, mask)
     return Frame(rgb, depth, mask, K, [hand], None)
 
 
 def render_scene(rng: np.random.Generator, size: int, max_tries: int = 20,
-                 gestures: str | dict[str, str] | None = None, K: np.ndarray | None = None) -> Frame:
+                 gestures: str | dict[str, str] | None = None, K: np.ndarray | None = None,
+                 renderer: str = "capsule") -> Frame:
     """An upper body with both hands gesturing in a size x size image.
 
     Resampled until both wrists project inside the image and both hands show at least 30 mask
     pixels (scaled with the image area, at least 6). ``gestures``: the preset both hands hold, or
     one per side (``{"left": ..., "right": ...}``); None (or a side left out) draws it uniformly.
     ``K``: fixed (3, 3) intrinsics, px (a recording's camera); None draws them. Left at None, both
-    give the same draws as before they existed.
+    give the same draws as before they existed. renderer: one of :data:`RENDERERS` (the mesh
+    renderer skins the hands; the body stays capsules).
     """
+    _check_renderer(renderer)
     per_side = gestures if isinstance(gestures, dict) else {"left": gestures, "right": gestures}
     fixed_K = None if K is None else np.asarray(K, np.float64)
     min_pixels = max(6, round(30 * (size / 256) ** 2))
@@ -236,15 +356,21 @@ def render_scene(rng: np.random.Generator, size: int, max_tries: int = 20,
         caps = Capsules()
         skin = skin_color(rng)
         body_model.add_body_capsules(rng, caps, body, skin, LABEL_BODY)
-        posed = {}
+        posed, meshes = {}, []
         for side in ("left", "right"):
             scale = float(np.clip(body["scale"] * rng.uniform(0.92, 1.08), *SCALE_RANGE))
             R, wrist = body["hand_rotation"][side], body["kp3d"][body_model.WRIST_INDEX[side]]
             detail = K[0, 0] * 190.0 * scale / wrist[2] > 60  # nails only on hands > 60 px long
-            gesture, joints, geometry = posed_hand(rng, side, scale, detail, per_side.get(side))
-            _add_hand(caps, geometry, R, wrist, skin, SIDE_LABELS[side])
+            gesture, joints, geometry, angles = posed_hand(rng, side, scale, detail, per_side.get(side))
+            if renderer == "mesh":
+                meshes.append(mesh_hand(rng, angles, scale, side, R, wrist, skin, None))
+            else:
+                _add_hand(caps, geometry, R, wrist, skin, SIDE_LABELS[side])
             posed[side] = (gesture, joints @ R.T + wrist, scale)
-        rgb, depth, mask, zbuf = compose(rng, caps, K, size, size)
+        if renderer == "mesh":
+            rgb, depth, mask, zbuf = compose_mesh(rng, meshes, caps, K, size, size)
+        else:
+            rgb, depth, mask, zbuf = compose(rng, caps, K, size, size)
         hands = [_finish_hand(side, g, kp3d, s, K, zbuf, mask) for side, (g, kp3d, s) in posed.items()]
         if all(h is not None and (mask == SIDE_LABELS[h.side]).sum() >= min_pixels for h in hands):
             kp2d = project(body["kp3d"], K)
