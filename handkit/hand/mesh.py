@@ -25,7 +25,7 @@ import itertools
 import numpy as np
 
 from handkit.hand.kinematics import FINGER_CHAINS, MIRROR, forward_kinematics
-from handkit.hand.shape import JOINT_RADII, PALM_HALF_THICKNESS, PALM_OUTLINE
+from handkit.hand.shape import JOINT_RADII, PALM_OUTLINE
 
 #: Rest pose of the template: joint angles (5, 4) deg, fingers spread (MCP abduction) so that
 #: adjacent fingers stay apart in the field, thumb slightly opened.
@@ -33,12 +33,16 @@ TEMPLATE_ANGLES = np.array(
     [[0.0, 10.0, 0.0, 0.0], [0.0, 9.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, -9.0, 0.0, 0.0],
      [0.0, -17.0, 0.0, 0.0]]
 )
-#: Grid step of the surface extraction, mm (about 10 k vertices).
-VOXEL_MM = 2.2
+#: Grid step of the surface extraction, mm (about 13 k vertices).
+VOXEL_MM = 2.4
+#: The palm's in-plane margin beyond the finger base joints and its half thickness, mm.
+PALM_MARGIN_MM, PALM_HALF_THICKNESS_MM = 8.0, 13.0
+#: Finger cross-section: width / thickness (palm to back).
+FINGER_FLATTEN = 1.15
 #: Smooth-minimum width between the parts, mm.
 BLEND_MM = 5.0
 #: Forearm length kept below the wrist, mm; vertices below ``FOREARM_START_MM`` (hand frame y) are forearm.
-FOREARM_MM, FOREARM_START_MM = 120.0, -12.0
+FOREARM_MM, FOREARM_START_MM = 110.0, -12.0
 #: Skinning blend width: a bone whose primitives lie d mm further than the nearest bone's weighs
 #: (1 - d / SKIN_BLEND_MM)^2 (before normalising), so a vertex beyond it follows one bone rigidly.
 SKIN_BLEND_MM = 7.0
@@ -75,9 +79,13 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.n
     return np.linalg.norm(p - (a + t[:, None] * d), axis=1), t
 
 
-def _capsule(p: np.ndarray, a, b, ra: float, rb: float) -> np.ndarray:
-    """Signed distance (N,) to a capsule tapering from radius ra at a to rb at b."""
-    dist, t = _segment_distance(p, np.asarray(a, float), np.asarray(b, float))
+def _capsule(p: np.ndarray, a, b, ra: float, rb: float, flat_axis=None, flat: float = 1.0) -> np.ndarray:
+    """Signed distance (N,) to a capsule tapering from radius ra at a to rb at b; ``flat`` > 1
+    thins it by that factor along the unit ``flat_axis`` (an oval cross-section, approximately)."""
+    a = np.asarray(a, float)
+    if flat_axis is not None:
+        p = p + (flat - 1.0) * ((p - a) @ flat_axis)[:, None] * flat_axis
+    dist, t = _segment_distance(p, a, np.asarray(b, float))
     return dist - (ra + t * (rb - ra))
 
 
@@ -88,8 +96,9 @@ def _smooth_min(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
 
 
 def _palm(p: np.ndarray) -> np.ndarray:
-    """Signed distance to the palm: the convex outline of handkit.hand.shape, inset by its rounding
-    radius, extruded +- (half thickness - radius) in z and rounded; a little thinner distally."""
+    """Signed distance to the palm: the convex outline of handkit.hand.shape (through the finger
+    base joints) grown by PALM_MARGIN_MM in its plane, +- PALM_HALF_THICKNESS_MM thick (a little
+    thinner distally), edges rounded."""
     radius = 7.0
     outline = PALM_OUTLINE[:, :2]
     centre = outline.mean(0)
@@ -98,8 +107,8 @@ def _palm(p: np.ndarray) -> np.ndarray:
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     if ((centre - outline) * normals).sum(1).mean() > 0:  # outward normals
         normals = -normals
-    d2 = ((p[:, None, :2] - outline[None]) * normals[None]).sum(-1).max(1) + radius  # convex polygon, inset
-    half = PALM_HALF_THICKNESS * (1.05 - 0.25 * np.clip((p[:, 1] - 20.0) / 70.0, 0.0, 1.0)) - radius
+    d2 = ((p[:, None, :2] - outline[None]) * normals[None]).sum(-1).max(1) + radius - PALM_MARGIN_MM
+    half = PALM_HALF_THICKNESS_MM * (1.0 - 0.25 * np.clip((p[:, 1] - 20.0) / 70.0, 0.0, 1.0)) - radius
     w = np.stack([d2, np.abs(p[:, 2]) - half], 1)
     return np.minimum(w.max(1), 0.0) + np.linalg.norm(np.maximum(w, 0.0), axis=1) - radius
 
@@ -130,7 +139,9 @@ def _bone_fields(p: np.ndarray, joints: np.ndarray, frames: np.ndarray) -> np.nd
             if k == 2:  # the round end touches the tip joint
                 b = b - frames[f, 2][:, 1] * JOINT_RADII[f, 3]
             ra = JOINT_RADII[f, k] * (1.12 if (f == 0 and k == 0) else 1.0)
-            fields[1 + 3 * f + k] = _capsule(p, a, b, ra, JOINT_RADII[f, k + 1])
+            widen = FINGER_FLATTEN ** 0.5  # as wide, a little flatter palm to back
+            fields[1 + 3 * f + k] = _capsule(p, a, b, ra * widen, JOINT_RADII[f, k + 1] * widen,
+                                             frames[f, k][:, 2], FINGER_FLATTEN)
     return fields
 
 

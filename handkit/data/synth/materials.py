@@ -35,16 +35,13 @@ def skin_albedo(
     forearm from a random cut below the wrist (None: bare forearm).
     """
     v = template.vertices
-    base = to_linear(skin_srgb)
-    palm = _smoothstep(template.palmar, -0.1, 0.6)[:, None]
-    tone = base * (1 - palm) * rng.uniform(0.86, 0.98) + to_linear(
-        np.clip(skin_srgb * [1.04, 0.97, 0.96] + rng.uniform(0.03, 0.09), 0, 1)) * palm
+    back = to_linear(skin_srgb) * rng.uniform(0.86, 0.98)
+    palm_tone = to_linear(np.clip(skin_srgb * [1.04, 0.97, 0.96] + rng.uniform(0.03, 0.09), 0, 1))
+    palm = _smoothstep(template.palmar, -0.1, 0.6)
     freq = rng.normal(0.0, 1.0 / rng.uniform(12.0, 35.0), (3, 3))
-    mottle = np.sin(v @ freq.T + rng.uniform(0, 2 * np.pi, 3)).sum(1) / 3.0
-    tone = tone * (1.0 + rng.uniform(0.02, 0.08) * mottle)[:, None]
-    crease = template.crease[:, None] * rng.uniform(0.15, 0.35)
-    tone = tone * (1 - crease * np.array([0.6, 1.0, 1.0]))
-    albedo = tone
+    mottle = np.sin(v @ freq.T + rng.uniform(0, 2 * np.pi, 3)).sum(1) * (rng.uniform(0.02, 0.08) / 3.0)
+    shade = (1.0 + mottle)[:, None] * (1.0 - template.crease[:, None] * rng.uniform(0.15, 0.35) * [0.6, 1.0, 1.0])
+    albedo = (back + palm[:, None] * (palm_tone - back)) * shade
     nail_kind = rng.random()
     if nail_kind < 0.8:
         nail = to_linear(np.clip(skin_srgb * [1.0, 0.86, 0.86] + rng.uniform(0.08, 0.2), 0, 1))
@@ -109,7 +106,7 @@ def random_lighting(rng: np.random.Generator) -> Lighting:
         directions=np.array(dirs),
         colors=np.array(cols),
         ambient=(sky, ground),
-        specular=float(rng.uniform(0.02, 0.25)),
+        specular=float(rng.uniform(0.02, 0.12)),
         shininess=float(rng.uniform(6.0, 40.0)),
         wrap=float(rng.uniform(0.15, 0.5)),
     )

@@ -230,7 +230,7 @@ def compose_mesh(
     rgb_lin[ys, xs] = radiance
     hand_px = np.isin(mask[ys, xs], (LABEL_LEFT, LABEL_RIGHT))
     level = np.median(radiance[hand_px].mean(1)) if hand_px.any() else 0.2
-    exposure = materials.to_linear(np.array(rng.uniform(0.45, 0.75))) / max(float(level), 1e-4)
+    exposure = materials.to_linear(np.array(rng.uniform(0.35, 0.65))) / max(float(level), 1e-4)
     fg = np.power(np.clip(rgb_lin * exposure, 0.0, 1.0), 1.0 / materials.GAMMA)
     rgb = appearance.background_texture(rng, height, width)
     appearance.add_distractors(rng, rgb)
@@ -331,6 +331,23 @@ def render_crop(rng: np.random.Generator, size: int, max_tilt_deg: float | None 
     return Frame(rgb, depth, mask, K, [hand], None)
 
 
+#: Mesh scenes: how often the camera zooms in on one hand (see :func:`zoom_intrinsics`).
+SCENE_ZOOM_PROBABILITY = 0.4
+
+
+def zoom_intrinsics(rng: np.random.Generator, K: np.ndarray, point: np.ndarray, size: int) -> np.ndarray:
+    """(3, 3) K zoomed 1.3-4x (log-uniform) about camera-frame ``point`` (3,) mm, which then projects
+    to a random pixel in the middle half of the image: close-ups of one hand, the other hand and the
+    body cut by the frame, as in photographs taken near a hand."""
+    zoom = float(np.exp(rng.uniform(np.log(1.3), np.log(4.0))))
+    u = project(point, K)
+    target = rng.uniform(0.25, 0.75, 2) * size
+    Kz = K.copy()
+    Kz[:2, :2] *= zoom
+    Kz[:2, 2] = target - zoom * (u - K[:2, 2])
+    return Kz
+
+
 def render_scene(rng: np.random.Generator, size: int, max_tries: int = 20,
                  gestures: str | dict[str, str] | None = None, K: np.ndarray | None = None,
                  renderer: str = "capsule") -> Frame:
@@ -367,12 +384,21 @@ def render_scene(rng: np.random.Generator, size: int, max_tries: int = 20,
             else:
                 _add_hand(caps, geometry, R, wrist, skin, SIDE_LABELS[side])
             posed[side] = (gesture, joints @ R.T + wrist, scale)
+        focus = None
+        if renderer == "mesh" and fixed_K is None and rng.random() < SCENE_ZOOM_PROBABILITY:
+            focus = "left" if rng.random() < 0.5 else "right"
+            K = zoom_intrinsics(rng, K, posed[focus][1].mean(0), size)
         if renderer == "mesh":
             rgb, depth, mask, zbuf = compose_mesh(rng, meshes, caps, K, size, size)
         else:
             rgb, depth, mask, zbuf = compose(rng, caps, K, size, size)
         hands = [_finish_hand(side, g, kp3d, s, K, zbuf, mask) for side, (g, kp3d, s) in posed.items()]
-        if all(h is not None and (mask == SIDE_LABELS[h.side]).sum() >= min_pixels for h in hands):
+        if focus is None:
+            ok = all(h is not None and (mask == SIDE_LABELS[h.side]).sum() >= min_pixels for h in hands)
+        else:  # the zoomed-in hand must show; the other one is labelled if it shows at all
+            hands = [h for h in hands if h is not None]
+            ok = (mask == SIDE_LABELS[focus]).sum() >= min_pixels
+        if ok:
             kp2d = project(body["kp3d"], K)
             state = joint_states(
                 kp2d,
