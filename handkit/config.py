@@ -96,6 +96,10 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("handkit_gesture_classes", gesture_num_classes)
     if not OmegaConf.has_resolver("handkit_if_gpu"):  # trainer/ddp.yaml: GPU settings, or the CPU ones
         OmegaConf.register_new_resolver("handkit_if_gpu", if_gpu)
+    if not OmegaConf.has_resolver("handkit_pretrained"):  # conf/capture/backends.yaml: the shipped models
+        from handkit.pretrained import default_path
+
+        OmegaConf.register_new_resolver("handkit_pretrained", default_path)
     if not OmegaConf.has_resolver("handkit_renderer_suffix"):  # conf/data/*synth*.yaml folder names
         OmegaConf.register_new_resolver("handkit_renderer_suffix", renderer_suffix)
 

@@ -24,6 +24,7 @@ from handkit.hand.gestures import class_set
 from handkit.inference import InferencePath, inference_path
 from handkit.models.handclasnet import STREAM_CHANNELS, HandClasNet
 from handkit.onnx_metadata import GESTURE_DEPTH_INPUT, imagenet_input, onnx_session, read_metadata
+from handkit.pretrained import check_if_pretrained
 
 #: What handkit's crop step feeds each stream (:meth:`GestureClassifier.inputs`), which an ONNX
 #: graph's metadata must agree with.
@@ -140,6 +141,7 @@ def load_classifier(path: str | Path, precision: str = "fp32", channels_last: bo
     names the setting in errors. ``auto`` is fp32 here: the
     EfficientNets' depthwise convolutions have no fast bf16 kernel, and bf16 measured slower than
     fp32 (reports/perf.md); the fast path for this network is its ONNX graph."""
+    check_if_pretrained(path)
     path = Path(path)
     # checks the names now, not at the first frame
     execution = inference_path("fp32" if precision == "auto" else precision, channels_last, what)

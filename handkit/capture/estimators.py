@@ -38,6 +38,7 @@ from handkit.hand.kinematics import forward_kinematics
 from handkit.inference import InferencePath, inference_path
 from handkit.models import create_model
 from handkit.onnx_metadata import DETECTOR_CLASSES, imagenet_input, onnx_session, read_metadata
+from handkit.pretrained import check_if_pretrained
 from handkit.skeleton import REFERENCE_BONES, WRIST
 
 #: Sizes of the untrained stand-in pose network (the CPU preset's 3DHandPoseNet).
@@ -102,7 +103,9 @@ def load_detector(path: str | Path, score_threshold: float = 0.3, top_k: int = 1
     :func:`~handkit.inference.inference_path` of ``precision`` / ``channels_last``; the RGB-D fusion of its run's ``data`` config) or an
     ``handkit-export`` ONNX file (``.onnx``, ONNX Runtime; its own top-k; input size, classes and
     fusion from its handkit metadata, :func:`~handkit.onnx_metadata.read_metadata`, which
-    ``expect``, settings the caller fixes, e.g. ``{"fusion": "fusion3"}``, must agree with)."""
+    ``expect``, settings the caller fixes, e.g. ``{"fusion": "fusion3"}``, must agree with).
+    A shipped model (:mod:`handkit.pretrained`) is sha256-checked first."""
+    check_if_pretrained(path)
     path = Path(path)
     if path.suffix == ".onnx":
         what = "detector"
@@ -272,7 +275,9 @@ def load_estimator(ckpt_path: str | Path, precision: str = "fp32", what: str = "
     :func:`~handkit.inference.inference_path` of ``precision`` / ``channels_last``; or its
     ``handkit-export`` graph (``.onnx``: the settings from its handkit metadata,
     :func:`~handkit.onnx_metadata.read_metadata`, which ``expect``, settings the caller fixes,
-    must agree with; ONNX Runtime; precision and channels_last do not apply)."""
+    must agree with; ONNX Runtime; precision and channels_last do not apply). A shipped model
+    (:mod:`handkit.pretrained`) is sha256-checked first."""
+    check_if_pretrained(ckpt_path)
     if Path(ckpt_path).suffix == ".onnx":
         return _load_pose_onnx(Path(ckpt_path), what, expect)
     execution = inference_path(precision, channels_last, what)
