@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-import handkit.pretrained as pretrained
+from handkit import pretrained
 from handkit.pretrained import card
 
 
