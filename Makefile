@@ -14,7 +14,13 @@ CAPTURE_RUNS ?= runs/demo_capture
 GESTURE_RUNS ?= runs/demo_gestures
 GESTURE_FUSED := $(GESTURE_RUNS)/classifiers/2_cls_handclasnet/checkpoints/last
 
-.PHONY: install demo demo-detection demo-teleop demo-capture demo-gestures test test-slow bench clean-runs
+PRETRAINED_RUNS ?= runs/pretrained
+PRETRAINED := handkit/pretrained
+DET_CMD := handkit-train experiment=det_centernet preset=cpu_converge data.classes=sides
+POSE_CMD := handkit-train experiment=pose3d_full preset=cpu_converge
+CLS_CMD := handkit-train experiment=cls_handclasnet preset=cpu_converge
+
+.PHONY: install demo demo-detection demo-teleop demo-capture demo-gestures pretrained test test-slow bench clean-runs
 
 install: $(STAMP)
 
@@ -94,6 +100,21 @@ demo-teleop: install
 		$(BIN)/handkit-teleop scenario=circle pilot=closed_loop pilot.ckpt_path=$(TELEOP_CKPT) \
 		pilot.wrist_from=surface mapping.filter=true hydra.run.dir=$(TELEOP_RUNS)/circle_T5_closed_loop_surface; fi
 	$(BIN)/handkit-report teleop $(TELEOP_RUNS) --out reports/
+
+# The shipped models (handkit/pretrained/: ONNX + model card + index.json) rebuilt from a fresh clone:
+# the realistic synthetic data (generated on first use), preset=cpu_converge, one core each run
+# (about 90 + 50 + 20 minutes on this kind of 2-core machine), export, model cards. A rebuild gives
+# the same metrics within the seed spread, not the same bytes.
+pretrained: install
+	OMP_NUM_THREADS=1 $(BIN)/$(DET_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/hand_detector
+	OMP_NUM_THREADS=1 $(BIN)/$(POSE_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/hand_pose3d
+	OMP_NUM_THREADS=1 $(BIN)/$(CLS_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/gesture_classifier
+	$(BIN)/handkit-export ckpt_path=$(PRETRAINED_RUNS)/hand_detector/checkpoints/last.ckpt --out $(PRETRAINED)/hand_detector.onnx --force
+	$(BIN)/handkit-export ckpt_path=$(PRETRAINED_RUNS)/hand_pose3d/checkpoints/last.ckpt --out $(PRETRAINED)/hand_pose3d.onnx --force
+	$(BIN)/handkit-export ckpt_path=$(PRETRAINED_RUNS)/gesture_classifier/checkpoints/last.ckpt --out $(PRETRAINED)/gesture_classifier.onnx --force
+	$(BIN)/python -m handkit.pretrained.card detector $(PRETRAINED_RUNS)/hand_detector --command "$(DET_CMD)"
+	$(BIN)/python -m handkit.pretrained.card pose $(PRETRAINED_RUNS)/hand_pose3d --command "$(POSE_CMD)"
+	$(BIN)/python -m handkit.pretrained.card classifier $(PRETRAINED_RUNS)/gesture_classifier --command "$(CLS_CMD)"
 
 test: install
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)

@@ -8,9 +8,9 @@ mediapipe:            # pretrained MediaPipe Hands (optional extra: make install
   mirrored_input: false    # true for a selfie (mirrored) camera
   box_margin: 0.1          # landmark extent grown by this fraction of its longer side per side
   classifier: null         # HandClasNet gesture checkpoint (.ckpt) or .onnx, as backends.handkit.classifier
-handkit:              # the project's networks from training runs
-  detector: ???            # detection checkpoint (.ckpt) or its handkit-export .onnx
-  pose: ???                # 3DHandPoseNet checkpoint (.ckpt) or its handkit-export .onnx
+handkit:              # the project's networks: the shipped pretrained ones (handkit/pretrained/) or your runs'
+  detector: ${handkit_pretrained:detector}  # detection checkpoint (.ckpt) or its handkit-export .onnx
+  pose: ${handkit_pretrained:pose}          # 3DHandPoseNet checkpoint (.ckpt) or its handkit-export .onnx
   classifier: null         # HandClasNet gesture checkpoint (.ckpt) or its handkit-export .onnx: each hand gets
                            # gesture + gesture_prob (a depth-stream model needs an RGB-D source)
   score_threshold: 0.3

@@ -8,6 +8,8 @@ fps: 30.0              # frame rate of image folders and datasets (videos and ca
 max_frames: null       # stop after this many frames (webcams run until stopped otherwise)
 intrinsics: null       # [fx, fy, cx, cy] px when the source has no K
 fov_deg: 60.0          # else a pinhole of this horizontal field of view, centred
+stills: auto           # auto: a photo or a folder of photos is a set of unrelated stills, each detected afresh
+                       # (tracker.min_hits 1, no filter, MediaPipe static mode); true / false: force it on / off
 tracker:
   iou_gate: 0.1        # a detection continues a track when their boxes overlap by this IoU
   min_hits: 2          # frames a hand must be seen before its records are written

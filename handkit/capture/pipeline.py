@@ -193,6 +193,26 @@ def open_capture_source(spec: str | int, fps: float, max_frames: int | None = No
     return source, itertools.islice(source, max_frames), max_frames if count is None else min(count, max_frames)
 
 
+def stills_settings(settings: Mapping[str, Any], source) -> dict[str, Any] | None:
+    """The capture settings for unrelated still images, or None when ``source`` is not stills.
+
+    ``settings["stills"]``: ``auto`` (stills when ``source`` is an :class:`ImageSource`: one photo
+    or a folder of photos), ``true`` or ``false``. For stills every image is detected afresh: a hand
+    is recorded the first time it is seen (``tracker.min_hits`` 1, ``max_misses`` 1), nothing is
+    smoothed across images (``filter`` off) and MediaPipe runs in static-image mode (no hand
+    region carried from one image into the next)."""
+    mode = settings.get("stills", "auto")
+    if mode not in ("auto", True, False):
+        raise ValueError(f"stills: must be auto, true or false, got {mode!r}")
+    if not (mode is True or (mode == "auto" and isinstance(source, ImageSource))):
+        return None
+    out = {**settings, "tracker": {**settings["tracker"], "min_hits": 1, "max_misses": 1}, "filter": None}
+    if "mediapipe" in settings["backends"]:
+        out["backends"] = {**settings["backends"],
+                           "mediapipe": {**settings["backends"]["mediapipe"], "static_image_mode": True}}
+    return out
+
+
 def pipeline_from_settings(settings: Mapping[str, Any], fps: float) -> CapturePipeline:
     """The chain of a capture settings mapping (``conf/capture/settings.yaml``: ``backend``,
     ``backends``, ``tracker``, ``filter``, ``intrinsics``, ``fov_deg``, ``wrist``) for a source of

@@ -3,6 +3,7 @@ per-hand records (JSON Lines) + an annotated video, with the MediaPipe or the ha
 
     handkit-capture source=clip.mp4                                   # MediaPipe Hands (pretrained)
     handkit-capture source=0 max_frames=300                           # webcam 0
+    handkit-capture source=photo.jpg backend=handkit                  # the shipped handkit models
     handkit-capture source=clip.mp4 backend=handkit \\
         backends.handkit.detector=runs/.../det/last.ckpt backends.handkit.pose=runs/.../pose/last.ckpt
 
@@ -20,7 +21,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from handkit.capture.pipeline import open_capture_source, pipeline_from_settings, run_capture
+from handkit.capture.pipeline import open_capture_source, pipeline_from_settings, run_capture, stills_settings
 from handkit.config import CONF_DIR, register_resolvers
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 
@@ -35,6 +36,11 @@ def capture(cfg: DictConfig) -> dict[str, Any]:
     settings = OmegaConf.to_container(cfg, resolve=True)
     source, frames, count = open_capture_source(settings["source"], float(cfg.fps), cfg.max_frames)
     described = source.describe()
+    still = stills_settings(settings, source)
+    if still is not None:
+        log.info("%s: still images, each detected afresh (tracker.min_hits 1, no filter, MediaPipe static "
+                 "mode); stills=false treats them as a video", described.get("path"))
+        settings = still
     pipeline = pipeline_from_settings(settings, float(source.fps))
     annotated = None if cfg.annotated is None else out_dir / cfg.annotated
     path = described.get("path")
