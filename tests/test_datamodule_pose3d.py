@@ -62,3 +62,20 @@ def test_dataset_without_3d_is_rejected_with_the_split(synth_crops):
     assert ds.manifest["splits"]["test"] > 0
     with pytest.raises(ValueError, match="split 'nope'"):
         _module(synth_crops, splits={"test": "nope"})
+
+
+@pytest.mark.parametrize("canonical_side", [None, "right"])
+def test_crop_affine_maps_the_table_joints_onto_the_item_joints(synth_crops, canonical_side):
+    # the image -> crop geometry the 2D metrics invert: the table's 2D joints land on the item's (mirror included)
+    from handkit.data.transforms import invert_affine, warp_points
+
+    ds = _module(synth_crops, canonical_side=canonical_side).datasets["test"]
+    table = read_dataset(synth_crops)
+    for i in range(len(ds)):
+        item = ds[i]
+        v = item["kp2d_valid"]
+        assert np.allclose(warp_points(item["crop_affine"], item["kp2d_image"][v]), item["kp2d"][v], atol=1e-3)
+        assert np.allclose(warp_points(invert_affine(item["crop_affine"]), item["kp2d"][v]), item["kp2d_image"][v],
+                           atol=1e-3)
+        assert np.allclose(item["box_image"], ds.boxes[i])
+    assert len(ds) <= table.instances.num_rows

@@ -34,6 +34,11 @@ def test_train_resume_eval_report(tmp_path, synth_crops):
         for stage in ("val", "test", "test/mean_pose"):
             m = saved["metrics"][stage]
             assert 0.0 <= m["auc_20_50"] <= 1.0 and m["mean_epe_mm"] > 0
+        for stage in ("val", "test"):  # the heatmaps' 2D joints, in image px, beside the 3D metrics
+            m = saved["metrics"][stage]
+            assert 0.0 <= m["pck2d@0.2_bbox"] <= 1.0 and 0.0 <= m["auc2d_0_30px"] <= 1.0 and m["epe2d_px"] > 0
+            assert "heatmap_peak" in m
+        assert "epe2d_px" not in saved["metrics"]["test/mean_pose"]
         assert len(saved["curves"]["test"]["pck_curve"]) == len(saved["curves"]["test"]["thresholds_mm"])
         assert (out / "config.yaml").is_file() and (out / "checkpoints" / "last.ckpt").is_file()
         assert (out / "csv" / "metrics.csv").is_file()
@@ -54,6 +59,7 @@ def test_train_resume_eval_report(tmp_path, synth_crops):
     cfg = compose_config("eval", [f"ckpt_path={ckpt}", "split=val"], out)
     rec = evaluate(cfg)
     assert read_metrics(out)["metrics"]["val"]["auc_20_50"] == rec["metrics"]["val"]["auc_20_50"]
+    assert read_metrics(out)["metrics"]["val"]["epe2d_px"] == rec["metrics"]["val"]["epe2d_px"] > 0
     assert rec["protocol"]["alignment"] == "root_scale"
     # another protocol on the test split: recorded in the file, and Procrustes never scores worse EPE
     plain = evaluate(compose_config("eval", [f"ckpt_path={ckpt}"], tmp_path / "eval_test"))

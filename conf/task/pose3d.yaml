@@ -26,3 +26,7 @@ metric:                  # the evaluation protocol (handkit.tasks.pose3d.score_p
   curve_mm: [0.0, 50.0, 20]
   auc_mm: [[20.0, 50.0, 15], [0.0, 50.0, 20]]
   min_valid_points: 1
+  # 2D joints of the last stack's heatmaps (peak + sub-pixel fit), scored in image px (handkit.tasks.pose3d.score_pose2d)
+  pck2d_thr: 0.2          # 2D PCK threshold, fraction of the ground-truth box's longer side (MMPose)
+  auc2d_norm_px: 30.0     # 2D AUC: thresholds 0 .. norm px (MMPose AUC)
+  auc2d_thresholds: 20

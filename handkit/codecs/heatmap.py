@@ -1,4 +1,5 @@
-"""Keypoint heatmap codec: Gaussian heatmaps of peak 1 (encode) and soft-argmax (decode).
+"""Keypoint heatmap codec: Gaussian heatmaps of peak 1 (encode); soft-argmax (decode, differentiable)
+and the peak with its sub-pixel Gaussian fit (:func:`decode_heatmap_peaks`, the evaluation decode).
 
 A keypoint at input pixel ``u`` lands at heatmap pixel ``(u + 0.5) / stride - 0.5`` (pixel centres
 at integer coordinates on both grids), so encode and decode invert each other exactly.
@@ -50,6 +51,39 @@ def decode_heatmaps(heatmaps: torch.Tensor, stride: float, beta: float) -> torch
     """Keypoints of heatmaps: (B, J, h, w) -> (B, J, 2) input px, the :func:`soft_argmax_2d` of
     sharpness ``beta`` mapped back through :func:`from_heatmap_coords`."""
     return from_heatmap_coords(soft_argmax_2d(heatmaps, beta), stride)
+
+
+def decode_heatmap_peaks(heatmaps: torch.Tensor, stride: float, floor: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
+    """Keypoints of heatmaps by their peak: (B, J, h, w) -> ((B, J, 2) input px, (B, J) peak values).
+
+    The argmax cell, refined per axis by the vertex of the parabola through the log of the peak and
+    its two neighbours (values floored at ``floor``): exact for a Gaussian of any sigma, so the
+    :func:`encode_heatmaps` target of a keypoint decodes back to it (to float rounding) wherever its
+    peak cell is not on the border. The offset is 0 where the log is not concave there (a flat or
+    one-sided peak) or the peak is on the border, and at most half a cell otherwise. Mapped back
+    through :func:`from_heatmap_coords`. Unlike :func:`soft_argmax_2d` it does not depend on the
+    maps' scale (a soft-argmax over all cells of maps peaking at 1 drifts to the map centre), so it is
+    how predicted heatmaps are scored; not differentiable.
+    """
+    h, w = heatmaps.shape[-2:]
+    hm = heatmaps.detach().float()
+    peak, flat = hm.flatten(-2).max(-1)
+    iy, ix = torch.div(flat, w, rounding_mode="floor"), flat % w
+    logs = hm.clamp(min=floor).log()
+
+    def offset(axis_values: torch.Tensor, i: torch.Tensor, n: int) -> torch.Tensor:
+        # axis_values (..., n): the log-heatmap row (x) or column (y) through the peak
+        lo, hi = (i - 1).clamp(min=0), (i + 1).clamp(max=n - 1)
+        left, mid, right = (axis_values.gather(-1, k[..., None])[..., 0] for k in (lo, i, hi))
+        curv = left - 2 * mid + right
+        ok = (i > 0) & (i < n - 1) & (curv < 0)
+        d = torch.where(ok, 0.5 * (left - right) / torch.where(ok, curv, torch.ones_like(curv)), torch.zeros_like(curv))
+        return d.clamp(-0.5, 0.5)
+
+    row = logs.gather(-2, iy[..., None, None].expand(*iy.shape, 1, w))[..., 0, :]  # (B, J, w)
+    col = logs.gather(-1, ix[..., None, None].expand(*ix.shape, h, 1))[..., 0]  # (B, J, h)
+    xy = torch.stack([ix.float() + offset(row, ix, w), iy.float() + offset(col, iy, h)], dim=-1)
+    return from_heatmap_coords(xy, stride), peak
 
 
 def windowed_soft_argmax(

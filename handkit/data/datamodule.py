@@ -27,8 +27,11 @@ from handkit.data.transforms import (
     AugmentConfig,
     apply_pipeline,
     build_pipeline,
+    compose_affines,
     crop_hand,
+    hflip_affine,
     mirror_crop,
+    square_crop_affine,
     to_tensor_image,
 )
 from handkit.skeleton import NUM_HAND_JOINTS, REFERENCE_BONES, ROOT_JOINTS, SIDE_SWAP, SIDES
@@ -76,7 +79,11 @@ class Pose3DDataset(Dataset):
     units; ``kp3d_norm_valid`` (21,) bool, joints with a usable 3D target (annotated, and the
     hand's root and scale bone annotated); ``kp3d`` (21, 3) mm, camera frame, NaN where not
     annotated; ``kp3d_valid`` (21,) bool, annotated 3D joints (what metrics score); ``root_mm``
-    (3,); ``scale_mm`` (); ``side`` index into skeleton.SIDES (after any flip).
+    (3,); ``scale_mm`` (); ``side`` index into skeleton.SIDES (after any flip); for the 2D metrics
+    in image px: ``kp2d_image`` (21, 2) the table's 2D joints (image px, NaN where not annotated),
+    ``box_image`` (4,) the hand's box (xyxy image px) and ``crop_affine`` (2, 3), image px -> crop px
+    of the crop before augmentation, the canonical-side mirror included (exactly the network's input
+    geometry where there is no augmentation: the val / test splits).
     Hands need at least ``min_kp3d`` annotated 3D joints (21 for training; 5 fingertips suffice
     to evaluate on Dexter+Object / EgoDexter).
 
@@ -142,8 +149,10 @@ class Pose3DDataset(Dataset):
         crop, kp = self._crop(i)
         kp3d = self.kp3d[i].copy()
         side = SIDES[self.sides[i]]
+        affine = square_crop_affine(self.boxes[i], self.input_size, self.crop_enlarge).astype(np.float64)
         if self.canonical_side and side == SIDE_SWAP[self.canonical_side]:
             crop, kp = mirror_crop(crop, kp)
+            affine = compose_affines(affine, hflip_affine(self.input_size))
             kp3d[:, 0] *= -1.0
             side = self.canonical_side
         self.rng.generator()  # seeds the pipeline in this process
@@ -173,6 +182,9 @@ class Pose3DDataset(Dataset):
             "root_mm": root_mm.reshape(3).astype(np.float32),
             "scale_mm": np.float32(scale_mm.item()),
             "side": SIDES.index(side),
+            "kp2d_image": np.where((self.kp2d_state[i] > 0)[:, None], self.kp2d[i], np.nan).astype(np.float32),
+            "box_image": np.asarray(self.boxes[i], np.float32),
+            "crop_affine": affine.astype(np.float32),
             "index": i,  # the sample's position in the split (handkit.tasks.gather)
         }
 

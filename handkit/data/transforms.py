@@ -61,8 +61,13 @@ def build_pipeline(cfg: AugmentConfig | None, boxes: bool = False) -> A.Compose:
             ops.append(
                 A.Affine(
                     scale=(1 - cfg.scale, 1 + cfg.scale),
+                    keep_ratio=True,  # one zoom for both axes: the crop stays a similarity of the 3D hand
                     translate_percent=(-cfg.shift, cfg.shift),
-                    border_mode=cv2.BORDER_REFLECT_101,
+                    # a constant (black) border, as crop_hand's. Not a reflecting one: for a reflecting
+                    # border albumentations (2.x) returns every keypoint once per reflected tile as well
+                    # (N x tiles rows), which silently scrambled the joints (see apply_pipeline)
+                    border_mode=cv2.BORDER_CONSTANT,
+                    fill=0,
                     p=1.0,
                 )
             )
@@ -83,7 +88,12 @@ def apply_pipeline(pipeline: A.Compose, image: np.ndarray, keypoints: np.ndarray
     kp = np.asarray(keypoints, np.float32).reshape(-1, 2)
     bad = ~np.isfinite(kp).all(axis=1)
     out = pipeline(image=image, keypoints=np.where(bad[:, None], 0.0, kp), **targets)
-    out["keypoints"] = np.asarray(out["keypoints"], np.float32).reshape(len(kp), -1)[:, :2].copy()
+    moved = np.asarray(out["keypoints"], np.float32)
+    if len(moved) != len(kp):  # e.g. reflected copies of each keypoint (a reflecting border): never reshape them
+        raise ValueError(f"apply_pipeline: the pipeline returned {len(moved)} keypoints for {len(kp)}; its "
+                         "transforms must map each keypoint to exactly one (no reflecting border, "
+                         "remove_invisible=False)")
+    out["keypoints"] = moved.reshape(len(kp), -1)[:, :2].copy()
     out["keypoints"][bad] = np.nan
     flipped = any(name == "HorizontalFlip" for name, _ in out.get("applied_transforms", []))
     return out, flipped
@@ -104,6 +114,13 @@ def square_crop_affine(box_xyxy: np.ndarray, out_size: int, enlarge: float) -> n
 def warp_points(affine: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Apply a 2x3 affine to (N, 2) points."""
     return pts @ affine[:, :2].T + affine[:, 2]
+
+
+def invert_affine(affine: np.ndarray) -> np.ndarray:
+    """The inverse of a 2x3 affine (e.g. crop px -> image px of a :func:`crop_hand` affine); (..., 2, 3)."""
+    a = np.asarray(affine, np.float64)
+    m = np.linalg.inv(a[..., :2])
+    return np.concatenate([m, -(m @ a[..., 2:])], axis=-1)
 
 
 def letterbox_affine(width: int, height: int, size: int) -> np.ndarray:
