@@ -20,7 +20,8 @@ template: |
   experiment:     cls_depth, cls_handclasnet, cls_rgb, det_centernet, det_duhandlocnet,
                   det_duhandlocnet_nobio, det_duhandlocnet_sides, det_fusion, det_handdetnet,
                   pose3d_baseline, pose3d_bone, pose3d_cascade, pose3d_full    (one file per ablation)
-  preset:         paper (default, SPEC §7 sizes) | cpu (shrunk for 2 CPU cores)
+  preset:         paper (default, SPEC §7 sizes) | cpu (shrunk for 2 CPU cores: minutes) |
+                  cpu_converge (2 CPU cores, about an hour a run: converges)
   data:           detection_folder, gestures_folder, gestures_synth, pose3d_folder, synth_crops, synth_scenes
   fusion:         depth, fusion1, fusion2, fusion3, rgb    (RGB-D inputs of detection data)
   model:          centernet, duhandlocnet, handclasnet, handdetnet, pose3dnet
