@@ -21,7 +21,7 @@ def shipped(tmp_path, monkeypatch):
     run.mkdir()
     (run / "metrics.json").write_text(json.dumps({
         "task": "DetectionTask",
-        "metrics": {"test": {"hand_ap": 0.61, "hand_ap50": 0.96, "left_ap": 0.6, "right_ap": 0.62}},
+        "metrics": {"test": {"hand_ap": 0.61, "hand_ap50": 0.96, "left_ap50": 0.9, "right_ap50": 0.92}},
         "protocol": {"name": "detection_coco"},
         "reproducibility": {"seed": 0, "torch_threads": 1, "versions": {"torch": "x"}},
         "summary": {"data": {"input_size": 256, "batch_size": 16,
