@@ -84,7 +84,8 @@ def rasterize(
     zbuf = np.full((height, width), np.inf, np.float32)
     tri = np.full((height, width), -1, np.int32)
     bary = np.zeros((height, width, 2), np.float32)
-    _compiled_rasterizer()(uv[:, 0], uv[:, 1], vertices[:, 2].astype(np.float64), faces, False, zbuf, tri, bary)
+    u, v, z = (np.ascontiguousarray(c, np.float64) for c in (uv[:, 0], uv[:, 1], vertices[:, 2]))
+    _compiled_rasterizer()(u, v, z, faces, False, zbuf, tri, bary)
     return zbuf, tri, _full_bary(bary)
 
 
@@ -114,7 +115,8 @@ def shadow_map(vertices: np.ndarray, faces: np.ndarray, light: np.ndarray, size:
     zbuf = np.full((size, size), np.inf, np.float32)
     tri = np.full((size, size), -1, np.int32)
     bary = np.zeros((size, size, 2), np.float32)
-    _compiled_rasterizer()(uv[:, 0].copy(), uv[:, 1].copy(), p[:, 2].copy(), faces, True, zbuf, tri, bary)
+    u, v, z = (np.ascontiguousarray(c, np.float64) for c in (uv[:, 0], uv[:, 1], p[:, 2]))
+    _compiled_rasterizer()(u, v, z, faces, True, zbuf, tri, bary)
     return zbuf, basis, origin, texel
 
 
@@ -165,8 +167,7 @@ def shade_skin(
         ndl = normals @ lights[k]
         lambert = np.maximum(ndl, 0.0)
         wrapped = np.maximum((ndl + wrap) / (1.0 + wrap), 0.0)
-        shadow = lit if (k == 0 and lit is not None) else 1.0
-        shadow = np.asarray(shadow)[..., None] if np.ndim(shadow) else shadow
+        shadow = lit[:, None] if (k == 0 and lit is not None) else 1.0
         half = lights[k] + view
         half /= np.maximum(np.linalg.norm(half, axis=1, keepdims=True), 1e-9)
         ndh = np.maximum((normals * half).sum(1), 0.0)

@@ -36,6 +36,7 @@ from rich.progress import track
 from handkit.checks import check_number
 from handkit.data import schema
 from handkit.outputs import check_output_dir
+from handkit.pretrained import sha256_file
 
 ERRORS_FILE = "errors.csv"
 ERROR_FIELDS = ("file", "record", "field", "message")
@@ -187,14 +188,6 @@ def read_utf8_text(path: Path, what: str = "the file", error: type[ValueError] =
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise error(f"{path}: not UTF-8 text (invalid byte at offset {e.start}){hint}") from e
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 # --------------------------------------------------------------------------- the runner

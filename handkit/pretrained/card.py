@@ -5,17 +5,16 @@
 reads ``RUN_DIR/metrics.json`` (the test-split metrics, steps, fit time, parameters, data) and the
 ONNX file already exported to ``handkit/pretrained/<name>.onnx``, then writes ``<name>.md`` (data,
 command, steps, time, metrics, licence, sha256) and records the file's sha256 in ``index.json``.
-Both are written atomically.
+Both are written atomically, through the output guard of :mod:`handkit.outputs`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
+from handkit.outputs import atomic_output_file
 from handkit.pretrained import MODELS, PRETRAINED_DIR, sha256_file
 
 #: The metrics each role's card lists (test split), with what they measure.
@@ -32,12 +31,10 @@ CARD_METRICS = {
 }
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+def _write(path: Path, text: str) -> None:
+    """Write ``path`` atomically through the output guard (listed in the folder's ledger)."""
+    with atomic_output_file(path, "handkit.pretrained.card") as tmp:
+        tmp.write_text(text)
 
 
 def card_text(role: str, run: dict, onnx: Path, command: str, note: str | None = None) -> str:
@@ -96,13 +93,13 @@ def write_card(role: str, run_dir: str | Path, command: str, note: str | None = 
     metrics = Path(run_dir) / "metrics.json"
     run = json.loads(metrics.read_text())
     card = PRETRAINED_DIR / f"{MODELS[role]}.md"
-    _atomic_write(card, card_text(role, run, onnx, command, note))
+    _write(card, card_text(role, run, onnx, command, note))
     index_path = PRETRAINED_DIR / "index.json"
     index = json.loads(index_path.read_text()) if index_path.is_file() else {}
     index[onnx.name] = {"role": role, "sha256": sha256_file(onnx), "bytes": onnx.stat().st_size,
                         "card": card.name, "test_metrics": {k: run["metrics"].get("test", {}).get(k)
                                                             for k, _ in CARD_METRICS[role]}}
-    _atomic_write(index_path, json.dumps(index, indent=2, sort_keys=True) + "\n")
+    _write(index_path, json.dumps(index, indent=2, sort_keys=True) + "\n")
     return card
 
 

@@ -34,11 +34,11 @@ from handkit.render import (
     LABEL_RIGHT,
     SIDE_LABELS,
     Capsules,
-    _render,
     background_depth,
     compose,
     mask_box,
     project,
+    rasterize,
 )
 from handkit.rotations import quat_to_rotmat, rot_z
 
@@ -207,14 +207,12 @@ def compose_mesh(
     mask = np.zeros((height, width), np.uint8)
     rgb_lin = np.zeros((height, width, 3), np.float32)
     if body is not None:
-        covered, body_rgb, body_z, body_mask = _render(body, K, height, width, light.directions[0], 0.35)
+        body_rgb, body_z, body_mask = rasterize(body, K, height, width, light.directions[0], 0.35)
         nearer = body_z < zbuf
         zbuf = np.where(nearer, body_z, zbuf)
         tri[nearer] = -1
         mask[nearer] = body_mask[nearer]
-        body_lin = np.zeros((height * width, 3), np.float32)
-        body_lin[covered] = materials.to_linear(body_rgb.T)
-        rgb_lin[nearer] = body_lin.reshape(height, width, 3)[nearer]
+        rgb_lin[nearer] = materials.to_linear(body_rgb[nearer])
     on = tri >= 0
     ys, xs = np.nonzero(on)
     corner = faces[tri[ys, xs]]  # (M, 3) vertex indices
