@@ -103,8 +103,8 @@ demo-teleop: install
 
 # The shipped models (handkit/pretrained/: ONNX + model card + index.json) rebuilt from a fresh clone:
 # the realistic synthetic data (generated on first use), preset=cpu_converge, one core each run
-# (about 90 + 50 + 20 minutes on this kind of 2-core machine), export, model cards. A rebuild gives
-# the same metrics within the seed spread, not the same bytes.
+# (measured here: 88, 74 and 12 minutes of fitting, the pose run on a core shared with other work),
+# export, model cards. A rebuild gives the same metrics within the seed spread, not the same bytes.
 pretrained: install
 	OMP_NUM_THREADS=1 $(BIN)/$(DET_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/hand_detector
 	OMP_NUM_THREADS=1 $(BIN)/$(POSE_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/hand_pose3d
