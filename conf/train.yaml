@@ -24,7 +24,8 @@ defaults:
 
 experiment_name: ${hydra:runtime.choices.experiment}
 seed: 0
-ckpt_path: null          # resume training from this checkpoint
+ckpt_path: null          # resume training from this checkpoint (weights, optimiser, schedule, step)
+init_from: null          # fine-tune: a new run from this handkit checkpoint's network weights only
 test_after_fit: true     # run the test split with the best/last weights and write metrics.json
 float32_matmul_precision: high
 optimized_metric: ${task.monitor}  # what main() returns to a sweeper: this metric of the best checkpoint's validation

@@ -25,24 +25,14 @@ def run_config_of(ckpt_path: Path) -> Path:
     raise FileNotFoundError(f"{ckpt_path}: no config.yaml in any folder above the checkpoint")
 
 
-def load_run_network(ckpt_path: str | Path, what: str = "ckpt_path") -> tuple[nn.Module, dict]:
-    """The network of a handkit training checkpoint, in eval mode, and its run config (a plain dict).
-
-    The run's ``config.yaml`` (in a folder above the checkpoint) rebuilds the network; only its
-    ``model.*`` weights are loaded, strictly, with ``torch.load(weights_only=True)``: tensors and
-    plain containers only, so a crafted checkpoint cannot run code. ``what`` names the setting in
-    errors: FileNotFoundError (no file / no config), ValueError (not a readable torch file, or
-    objects other than tensors), KeyError (no ``model.*`` weights).
-    """
+def read_model_weights(ckpt_path: str | Path, what: str = "ckpt_path") -> dict[str, torch.Tensor]:
+    """The ``model.*`` weights of a handkit training checkpoint (prefix stripped), read with
+    ``torch.load(weights_only=True)``: tensors and plain containers only, so a crafted checkpoint
+    cannot run code. ``what`` names the setting in errors: FileNotFoundError (no file), ValueError
+    (not a readable torch file, or objects other than tensors), KeyError (no ``model.*`` weights)."""
     ckpt = Path(ckpt_path)
     if not ckpt.is_file():
         raise FileNotFoundError(f"{what}: {ckpt}: checkpoint not found")
-    try:
-        config = run_config_of(ckpt)
-    except FileNotFoundError as e:
-        raise FileNotFoundError(f"{what}: {e}") from e
-    run = OmegaConf.to_container(OmegaConf.load(config), resolve=True)
-    net = create_model(**{k: v for k, v in run["model"].items() if k != "_target_"})
     try:
         saved = torch.load(ckpt, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
@@ -57,6 +47,43 @@ def load_run_network(ckpt_path: str | Path, what: str = "ckpt_path") -> tuple[nn
     if not weights:
         raise KeyError(f"{what}: {ckpt} has no 'state_dict' with {MODEL_PREFIX!r}* weights (not a handkit "
                        "task checkpoint)")
+    return weights
+
+
+def init_from_checkpoint(net: nn.Module, ckpt_path: str | Path, what: str = "init_from") -> None:
+    """Fill ``net`` with a handkit checkpoint's network weights, strictly (fine-tuning: the optimiser,
+    schedule and step start afresh, unlike a resume). ValueError naming ``what`` and the first
+    mismatching tensors when the checkpoint holds another network."""
+    weights = read_model_weights(ckpt_path, what)
+    own = net.state_dict()
+    missing = sorted(set(own) - set(weights))
+    extra = sorted(set(weights) - set(own))
+    shapes = [k for k in own if k in weights and own[k].shape != weights[k].shape]
+    if missing or extra or shapes:
+        detail = "; ".join(f"{label}: {', '.join(keys[:3])}{' ...' if len(keys) > 3 else ''}"
+                           for label, keys in (("missing", missing), ("unexpected", extra), ("other shape", shapes))
+                           if keys)
+        raise ValueError(f"{what}: {ckpt_path} holds a different network than this run's model config ({detail})")
+    net.load_state_dict(weights)
+
+
+def load_run_network(ckpt_path: str | Path, what: str = "ckpt_path") -> tuple[nn.Module, dict]:
+    """The network of a handkit training checkpoint, in eval mode, and its run config (a plain dict).
+
+    The run's ``config.yaml`` (in a folder above the checkpoint) rebuilds the network; only its
+    ``model.*`` weights are loaded strictly (:func:`read_model_weights`; its errors, and
+    FileNotFoundError when no config is found).
+    """
+    ckpt = Path(ckpt_path)
+    if not ckpt.is_file():
+        raise FileNotFoundError(f"{what}: {ckpt}: checkpoint not found")
+    try:
+        config = run_config_of(ckpt)
+    except FileNotFoundError as e:
+        raise FileNotFoundError(f"{what}: {e}") from e
+    run = OmegaConf.to_container(OmegaConf.load(config), resolve=True)
+    net = create_model(**{k: v for k, v in run["model"].items() if k != "_target_"})
+    weights = read_model_weights(ckpt, what)
     net.load_state_dict(weights)
     return net.eval(), run
 

@@ -154,3 +154,27 @@ def test_only_a_run_folder_holding_nothing_but_hydras_files_is_discarded(tmp_pat
     (other_log / "train.log").write_text("")
     for run in (scored, extra, other_log):
         assert not discard_unused_run_dir(run, "eval") and run.is_dir()
+
+
+def test_init_from_starts_a_new_run_from_a_checkpoints_network_and_refuses_another_network(tmp_path, synth_crops):
+    from handkit.checkpoints import load_run_network
+
+    def fit(name, *extra):
+        cfg = compose_config("train", ["experiment=pose3d_baseline", f"data.root={synth_crops}", "test_after_fit=false",
+                                       *TINY, *extra], tmp_path / name)
+        return train(cfg)
+
+    fit("first", "trainer.max_steps=3", "task.optimizer.lr=0.05")
+    first = tmp_path / "first" / "checkpoints" / "last.ckpt"
+    record = fit("tuned", "trainer.max_steps=1", "task.optimizer.lr=1e-6", f"init_from={first}")
+    assert record["summary"]["global_step"] == 1  # a new run: its own step count, not a resume at step 3
+    start = dict(load_run_network(first)[0].named_parameters())
+    tuned = dict(load_run_network(tmp_path / "tuned" / "checkpoints" / "last.ckpt")[0].named_parameters())
+    fit("scratch", "trainer.max_steps=1", "task.optimizer.lr=1e-6", "seed=1")  # the same step from a random init
+    scratch = dict(load_run_network(tmp_path / "scratch" / "checkpoints" / "last.ckpt")[0].named_parameters())
+    assert max((tuned[k] - start[k]).abs().max().item() for k in start) < 1e-4
+    assert max((scratch[k] - start[k]).abs().max().item() for k in start) > 1e-2
+    with pytest.raises(ValueError, match=r"init_from: .*last.ckpt holds a different network .*other shape"):
+        fit("wider", "trainer.max_steps=1", f"init_from={first}", "model.channels=16")
+    with pytest.raises(ValueError, match="give one"):
+        fit("both", "trainer.max_steps=1", f"init_from={first}", f"ckpt_path={first}")

@@ -3,6 +3,7 @@
     handkit-train experiment=pose3d_full preset=cpu
     handkit-train -m experiment=pose3d_baseline,pose3d_cascade,pose3d_bone,pose3d_full preset=cpu
     handkit-train experiment=pose3d_full ckpt_path=runs/.../checkpoints/last.ckpt   # resume
+    handkit-train experiment=pose3d_full init_from=runs/.../checkpoints/last.ckpt   # fine-tune: weights only
     handkit-train hparams_search=pose3d_optuna experiment=pose3d_full preset=cpu   # Optuna (the [optuna] extra)
 
 ``main`` returns ``optimized_metric`` (default ``task.monitor``) of the best checkpoint's validation, the
@@ -20,6 +21,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from handkit.checkpoints import init_from_checkpoint
 from handkit.cli.common import build_trainer, filter_known_warnings, launched_rank, run_record, setup_run
 from handkit.config import CONF_DIR, build, register_resolvers
 from handkit.metrics.record import split_stage_metrics, write_metrics
@@ -78,6 +80,12 @@ def train(cfg: DictConfig) -> dict:
         (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     setup_run(cfg)
     datamodule, task = build(cfg)
+    if cfg.get("init_from") and cfg.get("ckpt_path"):
+        raise ValueError(f"init_from={cfg.init_from} and ckpt_path={cfg.ckpt_path}: give one (ckpt_path resumes "
+                         "the whole run; init_from starts a new run from a checkpoint's network weights)")
+    if cfg.get("init_from"):
+        init_from_checkpoint(task.model, cfg.init_from)
+        log.info("network weights from %s (init_from: optimiser, schedule and step start afresh)", cfg.init_from)
     trainer = build_trainer(cfg)
     start = time.perf_counter()
     trainer.fit(task, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))

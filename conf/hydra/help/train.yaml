@@ -11,6 +11,8 @@ header: |
     handkit-train experiment=pose3d_full                    # paper sizes (SPEC §7): a GPU's job
     handkit-train -m experiment=pose3d_baseline,pose3d_full preset=cpu
     handkit-train experiment=pose3d_full ckpt_path=runs/train/<run>/checkpoints/last.ckpt   # resume
+    handkit-train experiment=pose3d_full data=pose3d_folder data.root=DIR \
+        init_from=runs/train/<run>/checkpoints/last.ckpt    # fine-tune: the network's weights, a fresh schedule
     handkit-train debug=fdr preset=cpu                      # one batch through everything
 footer: |
   handkit-train --cfg job [overrides] prints the composed config only; --hydra-help: Hydra's own options.
@@ -34,7 +36,7 @@ template: |
   hparams_search: pose3d_optuna    (an Optuna sweep: pip install -e ".[optuna]")
 
   == Settings often changed (key=value) ==
-  seed=0  data.root=DIR  data.batch_size=N  trainer.max_steps=N  trainer.max_epochs=N  ckpt_path=FILE
+  seed=0  data.root=DIR  data.batch_size=N  trainer.max_steps=N  trainer.max_epochs=N  ckpt_path=FILE  init_from=FILE
   show_warnings=true (the library warnings handkit hides)  optimized_metric=val/...  test_after_fit=false
 
   == Config ==
