@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import hydra
-import lightning as L
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, OmegaConf
+
+if TYPE_CHECKING:  # Lightning itself is imported by what build() instantiates, not by the config layer
+    import lightning as L
 
 
 def find_conf_dir() -> Path:

@@ -53,3 +53,28 @@ def test_help_lists_the_apps_own_groups_with_every_option(app, capsys):
     if app == "teleop":  # its groups live in conf/teleop/ and are typed without that prefix
         assert "teleop/scenario" not in listing and "teleop/pilot" not in listing
 
+
+
+HEAVY = ("torch", "lightning", "mujoco", "mediapipe", "pandas", "matplotlib", "timm", "onnxruntime")
+
+
+def test_the_command_line_modules_import_no_heavy_library_before_a_run_starts():
+    """``--help`` and argument errors answer in about a second: importing a CLI module (what the console
+    script does before parsing) pulls in none of the libraries a run needs (torch alone takes 2-3 s)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, importlib\n"
+            "for m in ['train', 'eval', 'capture', 'teleop', 'export', 'report']:\n"
+            "    importlib.import_module('handkit.cli.' + m)\n"
+            f"print(sorted(h for h in {HEAVY!r} if h in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+@pytest.mark.parametrize("app", ["train", "teleop"])
+def test_help_composes_the_overrides_given_with_it(app, capsys):
+    override = {"train": "experiment=det_centernet", "teleop": "pilot=closed_loop"}[app]
+    assert run_app(_main(app), [f"handkit-{app}", override, "--help"]) == 0
+    config = capsys.readouterr().out.split("== Config ==")[1]
+    assert {"train": "name: centernet", "teleop": "name: closed_loop"}[app] in config

@@ -19,7 +19,7 @@ from handkit.cli.report import main as report_main
 from handkit.metrics.record import read_metrics, write_metrics
 from handkit.outputs import LEDGER, OutputError
 from handkit.reports.detection import detection_sides_table, detection_table, fusion_table
-from handkit.reports.registry import REPORTS
+from handkit.reports.registry import REPORTS, report_builder
 from handkit.reports.tables import collect_runs, common_protocol, ordering_note, pose3d_ablation
 
 #: conf/protocol/rhd.yaml resolved over conf/task/pose3d.yaml's metric, as run_record stores it
@@ -288,7 +288,7 @@ def test_report_errors_name_the_file_and_exit_2(tmp_path, capsys):
 
 @pytest.mark.parametrize("kind", sorted(REPORTS))
 def test_every_builder_accepts_force(kind):
-    params = inspect.signature(REPORTS[kind]).parameters
+    params = inspect.signature(report_builder(kind)).parameters
     if kind == "teleop" and "force" not in params:
         pytest.skip("handkit/reports/teleop.py gets force= from its own owner")
     assert params["force"].default is False

@@ -18,11 +18,10 @@ import json
 import logging
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from handkit.capture.pipeline import open_capture_source, pipeline_from_settings, run_capture, stills_settings
-from handkit.config import CONF_DIR, register_resolvers
+from handkit.cli.app import hydra_app
+from handkit.config import register_resolvers
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 
 log = logging.getLogger(__name__)
@@ -31,20 +30,22 @@ register_resolvers()
 
 def capture(cfg: DictConfig) -> dict[str, Any]:
     """One capture run: source -> chain -> records + annotated output + summary in the run folder."""
+    from handkit.capture import pipeline as chain  # numpy, OpenCV, the backends: once a run starts
+
     out_dir = claim_run_dir(cfg.paths.output_dir, "handkit-capture")
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     settings = OmegaConf.to_container(cfg, resolve=True)
-    source, frames, count = open_capture_source(settings["source"], float(cfg.fps), cfg.max_frames)
+    source, frames, count = chain.open_capture_source(settings["source"], float(cfg.fps), cfg.max_frames)
     described = source.describe()
-    still = stills_settings(settings, source)
+    still = chain.stills_settings(settings, source)
     if still is not None:
         log.info("%s: still images, each detected afresh (tracker.min_hits 1, no filter, MediaPipe static "
                  "mode); stills=false treats them as a video", described.get("path"))
         settings = still
-    pipeline = pipeline_from_settings(settings, float(source.fps))
+    pipeline = chain.pipeline_from_settings(settings, float(source.fps))
     annotated = None if cfg.annotated is None else out_dir / cfg.annotated
     path = described.get("path")
-    summary = run_capture(pipeline, frames, out_dir / cfg.records, annotated, header={"source": described},
+    summary = chain.run_capture(pipeline, frames, out_dir / cfg.records, annotated, header={"source": described},
                           inputs=[path] if path and not str(path).startswith("camera") else [], frame_count=count)
     summary = {"source": described, "records_file": cfg.records, "annotated": cfg.annotated, **summary}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
@@ -53,7 +54,7 @@ def capture(cfg: DictConfig) -> dict[str, Any]:
     return summary
 
 
-@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="capture")
+@hydra_app("capture")
 def main(cfg: DictConfig) -> None:
     exit_cleanly_on_sigterm()
     capture(cfg)

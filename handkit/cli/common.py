@@ -4,7 +4,6 @@ the one filter of known-harmless library warnings."""
 from __future__ import annotations
 
 import logging
-import os
 import warnings
 from typing import Any
 
@@ -18,15 +17,6 @@ def build_trainer(cfg: DictConfig, **overrides: Any) -> L.Trainer:
     loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values()]
     callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values()]
     return hydra.utils.instantiate(cfg.trainer, logger=loggers or False, callbacks=callbacks, **overrides)
-
-
-def launched_rank() -> int:
-    """This process's rank as its launcher set it before Lightning starts: ``RANK`` (torchrun),
-    ``SLURM_PROCID`` (srun), or the ``NODE_RANK`` / ``LOCAL_RANK`` Lightning gives the processes it
-    starts for ``strategy=ddp``. 0 for the process the user started (the one that owns the run
-    folder); non-zero for any other process of a distributed run."""
-    ranks = [int(os.environ.get(k) or 0) for k in ("RANK", "SLURM_PROCID", "NODE_RANK", "LOCAL_RANK")]
-    return max(ranks)
 
 
 def run_record(cfg: DictConfig, datamodule: L.LightningDataModule, task: L.LightningModule,

@@ -36,14 +36,11 @@ import math
 from pathlib import Path
 from typing import Any
 
-import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from handkit.checkpoints import run_config_of
-from handkit.cli.common import build_trainer, filter_known_warnings, launched_rank, run_record, setup_run
+from handkit.cli.app import hydra_app, launched_rank
 from handkit.config import CONF_DIR, build, register_resolvers
-from handkit.inference import inference_path
 from handkit.metrics.record import split_stage_metrics, write_metrics
 from handkit.outputs import claim_run_dir, discard_unused_run_dir, exit_cleanly_on_sigterm
 from handkit.skeleton import NUM_HAND_JOINTS
@@ -110,6 +107,11 @@ def _renamed(stages: dict[str, Any], old: str, new: str) -> dict[str, Any]:
 
 
 def evaluate(cfg: DictConfig) -> dict:
+    """Score a checkpoint (or, with ``backend=``, a capture backend) on one split; write ``metrics.json``."""
+    from handkit.checkpoints import run_config_of  # torch and Lightning: only when an evaluation starts
+    from handkit.cli.common import build_trainer, filter_known_warnings, run_record, setup_run
+    from handkit.inference import inference_path
+
     filter_known_warnings(bool(cfg.get("show_warnings")))
     if cfg.get("backend") is not None:
         return evaluate_backend_run(cfg)
@@ -250,7 +252,7 @@ def evaluate_backend_run(cfg: DictConfig) -> dict:
     return record
 
 
-@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="eval")
+@hydra_app("eval")
 def main(cfg: DictConfig) -> None:
     """A failed evaluation leaves no run folder behind when it wrote nothing into it
     (:func:`handkit.outputs.discard_unused_run_dir`)."""

@@ -25,13 +25,7 @@ from pathlib import Path
 
 import hydra
 
-from handkit.capture.classifier import classifier_settings
-from handkit.checkpoints import load_run_network
 from handkit.config import compose_config, register_resolvers
-from handkit.data.fusion import fusion_from_settings
-from handkit.export import POSE_CROP_SETTINGS, export_classifier_onnx, export_onnx, export_pose_onnx
-from handkit.models.handclasnet import HandClasNet
-from handkit.models.pose3dnet import Pose3DNet
 from handkit.outputs import OutputError, exit_cleanly_on_sigterm
 
 register_resolvers()
@@ -53,6 +47,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--force", action="store_true", help="overwrite --out even if no handkit tool wrote it")
     exit_cleanly_on_sigterm()
     args = parser.parse_args(argv)
+    # torch and the networks: imported once the arguments parse (--help answers at once)
+    from handkit.capture.classifier import classifier_settings
+    from handkit.checkpoints import load_run_network
+    from handkit.data.fusion import fusion_from_settings
+    from handkit.export import POSE_CROP_SETTINGS, export_classifier_onnx, export_onnx, export_pose_onnx
+    from handkit.models.handclasnet import HandClasNet
+    from handkit.models.pose3dnet import Pose3DNet
+
     ckpt = [o.split("=", 1)[1] for o in args.overrides if o.startswith("ckpt_path=")]
     if args.k is not None and args.k < 1:
         parser.error(f"--k must be >= 1, got {args.k}")

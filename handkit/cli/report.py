@@ -15,8 +15,7 @@ from pathlib import Path
 from rich.console import Console
 
 from handkit.outputs import check_not_input, exit_cleanly_on_sigterm
-from handkit.reports.registry import REPORTS
-from handkit.reports.tables import collect_runs
+from handkit.reports.registry import REPORTS, report_builder
 
 
 def _run_folders(runs: list[str]) -> list[Path]:
@@ -40,7 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     options = {"mix_benchmarks": args.mix_benchmarks} if args.kind == "teleop" else {"stage": args.stage}
     try:
         check_not_input(Path(args.out).expanduser().resolve(), _run_folders(args.runs), folder=False)
-        paths = REPORTS[args.kind](collect_runs(args.runs), Path(args.out), force=args.force, **options)
+        from handkit.reports.tables import collect_runs  # pandas / matplotlib: after the arguments parse
+
+        paths = report_builder(args.kind)(collect_runs(args.runs), Path(args.out), force=args.force, **options)
     except (OSError, ValueError) as e:  # OutputError is a ValueError; messages name the file
         message = "error: " + " ".join(str(e).splitlines())
         Console(stderr=True).print(message, style="red", markup=False, highlight=False, soft_wrap=True)

@@ -17,13 +17,10 @@ import math
 import time
 from pathlib import Path
 
-import hydra
-import torch
 from omegaconf import DictConfig, OmegaConf
 
-from handkit.checkpoints import init_from_checkpoint
-from handkit.cli.common import build_trainer, filter_known_warnings, launched_rank, run_record, setup_run
-from handkit.config import CONF_DIR, build, register_resolvers
+from handkit.cli.app import hydra_app, launched_rank
+from handkit.config import build, register_resolvers
 from handkit.metrics.record import split_stage_metrics, write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
 
@@ -37,6 +34,8 @@ PAPER_STEP_ON_CPU = "5-9 s"
 def cpu_cost_note(cfg: DictConfig) -> str | None:
     """A warning for a run whose trainer expects an accelerator (``trainer.accelerator`` not ``cpu``, as
     ``preset=paper``) on a machine without one: what it will train, and ``preset=cpu``; else None."""
+    import torch
+
     if str(cfg.trainer.accelerator) == "cpu" or torch.cuda.is_available() or torch.backends.mps.is_available():
         return None
     limit = f"{cfg.trainer.max_steps} steps" if cfg.trainer.max_steps > 0 else f"{cfg.trainer.max_epochs} epochs"
@@ -69,6 +68,9 @@ def optimized_metric(cfg: DictConfig, record: dict) -> float | None:
 
 def train(cfg: DictConfig) -> dict:
     """Fit, validate (and test) the best checkpoint, write the metrics record into ``paths.output_dir``."""
+    from handkit.checkpoints import init_from_checkpoint  # torch and Lightning: only when a run starts
+    from handkit.cli.common import build_trainer, filter_known_warnings, run_record, setup_run
+
     filter_known_warnings(bool(cfg.get("show_warnings")))
     out_dir = Path(cfg.paths.output_dir).expanduser().resolve()
     if launched_rank() == 0:  # the other DDP processes leave the run folder and its files to rank 0
@@ -113,7 +115,7 @@ def train(cfg: DictConfig) -> dict:
     return record
 
 
-@hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="train")
+@hydra_app("train")
 def main(cfg: DictConfig) -> float | None:
     exit_cleanly_on_sigterm()
     return optimized_metric(cfg, train(cfg))

@@ -2,23 +2,29 @@
 
 Each is ``fn(records, out_dir, stage=..., force=False) -> paths`` (teleop: ``mix_benchmarks=``
 instead of ``stage=``); ``force`` lets it overwrite report files that no handkit tool wrote.
+The registry names ``module:function`` so that the command line knows the kinds before pandas and
+matplotlib are imported; :func:`report_builder` imports the one asked for.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from pathlib import Path
 
-from handkit.reports.detection import detection_sides_table, detection_table, fusion_table
-from handkit.reports.gestures import gesture_tables
-from handkit.reports.tables import pose3d_ablation
-from handkit.reports.teleop import teleop_b8
-
-REPORTS: dict[str, Callable[..., list[Path]]] = {
-    "ablation": pose3d_ablation,
-    "detection": detection_table,
-    "detection_sides": detection_sides_table,
-    "fusion": fusion_table,
-    "gestures": gesture_tables,
-    "teleop": teleop_b8,
+REPORTS: dict[str, str] = {
+    "ablation": "handkit.reports.tables:pose3d_ablation",
+    "detection": "handkit.reports.detection:detection_table",
+    "detection_sides": "handkit.reports.detection:detection_sides_table",
+    "fusion": "handkit.reports.detection:fusion_table",
+    "gestures": "handkit.reports.gestures:gesture_tables",
+    "teleop": "handkit.reports.teleop:teleop_b8",
 }
+
+
+def report_builder(kind: str) -> Callable[..., list[Path]]:
+    """The builder function of report ``kind`` (KeyError naming the kinds when it is not one)."""
+    if kind not in REPORTS:
+        raise KeyError(f"report kind {kind!r} is not one of {sorted(REPORTS)}")
+    module, _, name = REPORTS[kind].partition(":")
+    return getattr(importlib.import_module(module), name)

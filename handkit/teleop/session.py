@@ -2,7 +2,7 @@
 start commands and the mapping; :meth:`Session.run` drives a pilot's hand stream through
 mapping -> IK -> physics and returns the :class:`~handkit.teleop.simlog.SimLog`.
 
-Used by ``handkit-teleop`` (:mod:`handkit.cli.teleop`) and ``benchmarks/bench_teleop.py``.
+Used by ``handkit-teleop`` (:mod:`handkit.teleop.run`) and ``benchmarks/bench_teleop.py``.
 """
 
 from __future__ import annotations

@@ -75,7 +75,7 @@ def test_mediapipe_capture_of_a_clip_writes_records_video_and_summary(tmp_path, 
 
 @needs_mediapipe
 def test_teleop_capture_pilot_drives_the_robot_from_the_clip(tmp_path, clip):
-    from handkit.cli.teleop import teleop
+    from handkit.teleop.run import teleop
 
     record = teleop(compose_config("teleop", ["pilot=capture", f"pilot.source={clip[0]}", "pilot.backend=mediapipe"],
                                    tmp_path / "teleop"))

@@ -13,7 +13,6 @@ from torch import nn
 from handkit.alignment import normalize_root_relative
 from handkit.capture.estimators import UNTRAINED_SIZES, load_estimator, reference_bone_mm, untrained_estimator
 from handkit.checkpoints import load_run_network
-from handkit.cli.teleop import teleop
 from handkit.codecs.heatmap import to_heatmap_coords
 from handkit.data.transforms import square_crop_affine, warp_points
 from handkit.hand.shape import FOREARM_STUB, WRIST_RADIUS
@@ -22,6 +21,7 @@ from handkit.skeleton import REFERENCE_BONES, ROOT_JOINTS
 from handkit.teleop import closed_loop as CL
 from handkit.teleop.mapping import MappingConfig
 from handkit.teleop.pilots import move_pilot
+from handkit.teleop.run import teleop
 from tests.conftest import compose_config
 
 
@@ -160,7 +160,7 @@ def test_closed_loop_run_is_scored_and_flagged_untrained(tmp_path):
     assert m["perception/ms_per_frame"] > 0 and m["capture_to_tcp_ms"] == pytest.approx(
         m["perception/ms_per_frame"] + m["processing_mean_ms"] + m["e2e_latency_ms"])
     assert record["pilot_settings"]["wrist_from"] == "pixel"
-    with pytest.raises(ValueError, match="closed_loop renders the move paths only"):
+    with pytest.raises(ValueError, match=r"scenario=box_carry \(task\) is drawn by pilot=.*, not pilot=closed_loop"):
         teleop(compose_config("teleop", ["pilot=closed_loop", "scenario=box_carry"], tmp_path / "box"))
 
 

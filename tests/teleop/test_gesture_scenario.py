@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handkit.cli.teleop import teleop
 from handkit.hand.gestures import PAPER_B_GESTURES
 from handkit.teleop import closed_loop as CL
 from handkit.teleop.mapping import MappingConfig
 from handkit.teleop.pilots import gesture_pilot, gesture_schedule
+from handkit.teleop.run import teleop
 from tests.conftest import compose_config
 
 
@@ -72,7 +72,7 @@ def test_scripted_gesture_scenario_scores_every_segment(tmp_path):
 def test_wrong_gestures_show_in_the_posture_error(tmp_path, monkeypatch):
     """A classifier stuck on "5" (relax): only the "5" segment is right, and every other segment's
     commanded posture is off by the distance between relax and its own posture."""
-    monkeypatch.setattr("handkit.cli.teleop.load_classifier", lambda path, *settings: _Constant("5"))
+    monkeypatch.setattr("handkit.capture.classifier.load_classifier", lambda path, *settings: _Constant("5"))
     cfg = compose_config("teleop", ["scenario=gestures", "mapping.mode=semantic", "scenario.segment_s=0.8",
                                     "pilot=closed_loop", "pilot.classifier=stub.ckpt", "pilot.image_size=96"],
                          output_dir=tmp_path / "run")

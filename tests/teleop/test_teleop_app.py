@@ -15,11 +15,11 @@ import pytest
 
 from handkit.capture.records import record_to_dict, write_records
 from handkit.cli import report
-from handkit.cli.teleop import teleop
 from handkit.metrics.record import read_metrics
 from handkit.teleop.mapping import MappingConfig
 from handkit.teleop.pilots import move_pilot
 from handkit.teleop.robot.baxter import ARM_KP
+from handkit.teleop.run import teleop
 from handkit.teleop.simlog import SimLog
 from tests.conftest import compose_config
 

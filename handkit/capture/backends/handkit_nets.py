@@ -8,10 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from handkit.capture.backends._registry import register_backend
-from handkit.capture.classifier import load_classifier
-from handkit.capture.estimators import load_detector, load_estimator
 from handkit.capture.types import Frame, HandDetection
-from handkit.inference import inference_path
 from handkit.skeleton import NUM_HAND_JOINTS
 
 _SIDE_NAMES = {0: "left", 1: "right", -1: "unknown"}
@@ -42,6 +39,10 @@ class HandkitNets:
     def __init__(self, detector: str, pose: str | None = None, classifier: str | None = None, score_threshold: float = 0.3,
                  max_hands: int = 2, precision: str = "fp32", channels_last: bool = False,
                  bone_mm: float | None = None):
+        from handkit.capture.classifier import load_classifier  # torch: imported by the backend that runs it
+        from handkit.capture.estimators import load_detector, load_estimator
+        from handkit.inference import inference_path
+
         execution = inference_path(precision, channels_last, "backends.handkit")
         self.detector = load_detector(detector, score_threshold, max(10, max_hands), execution.precision,
                                       execution.channels_last)

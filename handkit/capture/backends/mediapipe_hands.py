@@ -52,7 +52,6 @@ from typing import Self
 import numpy as np
 
 from handkit.capture.backends._registry import register_backend
-from handkit.capture.classifier import load_classifier
 from handkit.capture.types import Frame, HandDetection
 from handkit.checks import check_number, check_probability
 from handkit.skeleton import NUM_HAND_JOINTS, WRIST
@@ -141,7 +140,11 @@ class MediaPipeHands:
             if not isinstance(value, bool):
                 raise TypeError(f"backend.{key} must be true or false, got {value!r}")
         mediapipe, hands = import_mediapipe("hands")
-        self.classifier = None if classifier is None else load_classifier(classifier, what="backend.classifier")
+        self.classifier = None
+        if classifier is not None:  # torch / ONNX Runtime: imported only with a classifier
+            from handkit.capture.classifier import load_classifier
+
+            self.classifier = load_classifier(classifier, what="backend.classifier")
         self.model_complexity = model_complexity
         self.max_num_hands = max_num_hands
         self.static_image_mode = static_image_mode
