@@ -13,4 +13,5 @@ defaults:
 experiment_name: capture_${backend}
 source: ???            # image file / folder, video file, webcam index, dataset folder, .bag
 records: records.jsonl     # in the run folder
-annotated: annotated.mp4   # .mp4 / .avi video or a folder name for PNG frames; null: none
+annotated: auto        # auto: annotated.mp4 for a sequence, annotated/ for stills (one PNG per image, named after
+                       # it, at its own size); or a .mp4 / .avi video, a folder name for PNG frames; null: none

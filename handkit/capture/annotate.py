@@ -55,6 +55,7 @@ def draw_frame(frame: Frame, hands: Sequence[HandToDraw], fps: float | None = No
 class AnnotatedWriter:
     """Writes RGB uint8 frames to ``out_path``: a video if it ends with .mp4 / .avi
     (:data:`VIDEO_CODECS`, at ``fps`` frames/s), else a folder of ``000000.png``, ``000001.png``, ...
+    or, for frames written with a ``name`` (a still's file), ``<its stem>.png`` at the frame's own size.
 
     Through the output guard of :mod:`handkit.outputs`, checked when the writer is made: a video
     overwrites only a file a handkit tool wrote, a folder replaces only an absent, empty or handkit
@@ -82,6 +83,7 @@ class AnnotatedWriter:
         self.size: tuple[int, int] | None = None  # (width, height) px of the video
         self.count = 0
         self.closed = False
+        self._names: set[str] = set()
 
     def __enter__(self) -> Self:
         return self
@@ -113,8 +115,17 @@ class AnnotatedWriter:
             return cv2.copyMakeBorder(bgr, 0, H - h, 0, W - w, cv2.BORDER_CONSTANT, value=(0, 0, 0))
         return letterbox(bgr, W, H)[0]
 
-    def write(self, rgb: np.ndarray) -> None:
-        """Append one (H, W, 3) uint8 RGB frame."""
+    def png_name(self, name: str | None) -> str:
+        """The PNG file of the next frame: ``<stem of name>.png`` (the full name + ``.png`` when two
+        stills share a stem, the frame number when that is taken too), or ``<frame number>.png``."""
+        for candidate in ((f"{Path(name).stem}.png", f"{Path(name).name}.png") if name else ()):
+            if candidate not in self._names:
+                return candidate
+        return f"{self.count:06d}.png"
+
+    def write(self, rgb: np.ndarray, name: str | None = None) -> None:
+        """Append one (H, W, 3) uint8 RGB frame; ``name``: the still it shows (a folder's PNG is named
+        after it)."""
         if self.closed:
             raise ValueError(f"{self.out}: the writer is closed")
         rgb = np.asarray(rgb)
@@ -125,9 +136,10 @@ class AnnotatedWriter:
             bgr = self._to_video_size(bgr)
             self._video.write(bgr)
         else:
-            path = self._tmp / f"{self.count:06d}.png"
+            path = self._tmp / self.png_name(name)
             if not cv2.imwrite(str(path), bgr):
                 raise OSError(f"{self.out}: cannot write frame {self.count} ({path.name})")
+            self._names.add(path.name)
         self.count += 1
 
     def close(self) -> None:

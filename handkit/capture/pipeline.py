@@ -119,7 +119,7 @@ class CapturePipeline:
             sec["filter"] += time.perf_counter() - mark
             records.append(record_from_kp3d(
                 frame.index, t, side, rel + wrist, det.score, det.gesture, box=det.box, kp2d=det.kp2d,
-                gesture_prob=det.gesture_prob, wrist_source=source,
+                gesture_prob=det.gesture_prob, wrist_source=source, source=frame.origin,
             ))
             used.append((side, det))
             self.stats["records"][side] += 1
@@ -153,8 +153,9 @@ class CapturePipeline:
 def run_capture(pipeline: CapturePipeline, frames: Iterable[Frame], records_path: str | Path,
                 annotated_path: str | Path | None = None, header: dict[str, Any] | None = None,
                 inputs: Iterable[str | Path] = (), force: bool = False, progress: bool = True,
-                frame_count: int | None = None) -> dict[str, Any]:
-    """Run the chain over ``frames``, writing the record stream (and the annotated video / frames).
+                frame_count: int | None = None, stills: bool = False) -> dict[str, Any]:
+    """Run the chain over ``frames``, writing the record stream (and the annotated video / frames;
+    ``stills``: each annotated PNG is named after its image).
 
     Both outputs are written as the frames come and are kept up to the last frame processed when
     the run fails or is interrupted (the error names the frame). Returns the summary
@@ -176,7 +177,8 @@ def run_capture(pipeline: CapturePipeline, frames: Iterable[Frame], records_path
             elapsed = time.perf_counter() - start
             rate = pipeline.stats["frames"] / elapsed if elapsed > 0 else float("nan")
             if video is not None:
-                video.write(draw_frame(frame, [(side, det, det.gesture) for side, det in used], fps=rate))
+                video.write(draw_frame(frame, [(side, det, det.gesture) for side, det in used], fps=rate),
+                            name=frame.origin if stills else None)
             bar.update(task, advance=1, rate=f"{rate:.1f} frames/s")
     return pipeline.summary(time.perf_counter() - start)
 

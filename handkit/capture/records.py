@@ -1,4 +1,4 @@
-"""The per-hand capture record and its JSON Lines stream file (schema version 1.1).
+"""The per-hand capture record and its JSON Lines stream file (schema version 1.2).
 
 One record is one hand seen in one camera frame. Units and frames follow handkit: mm in the
 colour camera frame (x right, y down, z forward), joints in the canonical 21-joint order of
@@ -8,18 +8,21 @@ File layout (UTF-8, one JSON object per line)::
 
     {"schema": "handkit.hand_records", "version": "1.1", ...free metadata}
     {"frame": 0, "t": 0.0, "side": "right", "score": 0.98, "kp3d_rel": [[x, y, z] x 21],
-     "wrist": [x, y, z], "quat": [w, x, y, z], "gesture": "5"}
+     "wrist": [x, y, z], "quat": [w, x, y, z], "gesture": "5", "source": "IMG_0042.jpg"}
     ...
 
 ``frame`` groups the records of one camera frame (a frame index with no line is a frame with no
 hand); ``t`` is the frame time in s; ``kp3d_rel`` are the joints root-relative (wrist = joint 0
 at the origin; the dataset schema's ``kp3d`` minus the wrist); ``wrist`` is the absolute wrist
 position; ``quat`` the palm orientation of
-:func:`handkit.hand.joint_geometry.palm_frame`; ``gesture`` is optional (null). A number may be null,
+:func:`handkit.hand.joint_geometry.palm_frame`; ``gesture`` is optional (null); ``source`` is the
+file the frame came from, relative to the capture's source root (an image of a folder, a photo or
+a video's file name; absent for a camera). A number may be null,
 read as NaN: a failed estimate, which the teleop mapping treats as a missing hand.
 
-Versions. :func:`write_records` writes version 1.1. :func:`read_records` also reads version 1.0
-files, whose ``kp3d_rel`` field was named ``joints`` (:data:`RENAMED_FIELDS`); nothing else differs.
+Versions. :func:`write_records` writes version 1.2. :func:`read_records` also reads versions 1.1
+(without ``source``) and 1.0, whose ``kp3d_rel`` field was named ``joints`` (:data:`RENAMED_FIELDS`)
+and which had no optional fields (:data:`OPTIONAL_SINCE`).
 
 Timing. The header may give the stream's frame rate ``fps`` (frames/s, default
 :data:`DEFAULT_STREAM_FPS`) and ``t0``, the time of frame 0 in s (default 0). Frame ``i``'s nominal
@@ -67,7 +70,9 @@ if TYPE_CHECKING:
     from handkit.data.schema import HandDataset
 
 RECORD_SCHEMA = "handkit.hand_records"
-RECORD_SCHEMA_VERSION = "1.1"
+RECORD_SCHEMA_VERSION = "1.2"
+#: Every version the reader takes, oldest first.
+READ_VERSIONS = ("1.0", "1.1", "1.2")
 #: Older versions still read: version -> {field name in that version's files: record field}.
 RENAMED_FIELDS: dict[str, dict[str, str]] = {"1.0": {"joints": "kp3d_rel"}}
 RECORD_SIDES = ("left", "right")
@@ -82,16 +87,20 @@ RECORD_FIELDS: tuple[tuple[str, tuple[int, ...] | None], ...] = (
     ("quat", (4,)),
     ("gesture", None),
 )
-#: Optional fields (version 1.1; absent or null = not known), in file order: (name, array shape or
-#: None for a scalar). ``box`` (4,) xyxy px and ``kp2d`` (21, 2) px in the frame the hand was seen
-#: in; ``gesture_prob`` the classifier's probability of ``gesture``; ``wrist_source`` how the
-#: absolute wrist was obtained, one of :data:`WRIST_SOURCES`.
+#: Optional fields (absent or null = not known), in file order: (name, array shape or None for a
+#: scalar). ``box`` (4,) xyxy px and ``kp2d`` (21, 2) px in the frame the hand was seen in;
+#: ``gesture_prob`` the classifier's probability of ``gesture``; ``wrist_source`` how the absolute
+#: wrist was obtained, one of :data:`WRIST_SOURCES`; ``source`` the frame's file, relative to the
+#: capture source's root.
 OPTIONAL_FIELDS: tuple[tuple[str, tuple[int, ...] | None], ...] = (
     ("box", (4,)),
     ("kp2d", (NUM_HAND_JOINTS, 2)),
     ("gesture_prob", None),
     ("wrist_source", None),
+    ("source", None),
 )
+#: The version that introduced each optional field (a file of an older version may not hold it).
+OPTIONAL_SINCE = {"box": "1.1", "kp2d": "1.1", "gesture_prob": "1.1", "wrist_source": "1.1", "source": "1.2"}
 #: ``depth``: the depth frame at the wrist; ``size_prior``: K and the hand's size in mm (no depth).
 WRIST_SOURCES = ("depth", "size_prior")
 #: Frame rate (frames/s) of a stream file whose header has no ``fps``: the teleop benchmark's 30 Hz.
@@ -128,6 +137,7 @@ class HandRecord:
     kp2d: np.ndarray | None = None
     gesture_prob: float | None = None
     wrist_source: str | None = None
+    source: str | None = None
 
     def __post_init__(self):
         if self.side not in RECORD_SIDES:
@@ -214,7 +224,8 @@ def record_from_dict(obj: Any, where: str = "record", version: str = RECORD_SCHE
     missing = [n for n in names if n not in obj and n != "gesture"]
     if missing:
         raise ValueError(f"{where}: missing field {missing[0]!r}")
-    optional = [n for n, _ in OPTIONAL_FIELDS] if version == RECORD_SCHEMA_VERSION else []
+    optional = [n for n, _ in OPTIONAL_FIELDS
+                if READ_VERSIONS.index(OPTIONAL_SINCE[n]) <= READ_VERSIONS.index(version)]
     unknown = sorted(set(obj) - set(names) - set(optional))
     if unknown:
         raise ValueError(f"{where}: unknown field {unknown[0]!r}")
@@ -244,6 +255,10 @@ def record_from_dict(obj: Any, where: str = "record", version: str = RECORD_SCHE
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
                 raise ValueError(f"{where}: field 'gesture_prob' must be a probability in [0, 1] or null, got {value!r}")
             arrays[name] = float(value)
+        elif name == "source":
+            if not isinstance(value, str) or not value:
+                raise ValueError(f"{where}: field 'source' must be a file name (a non-empty string) or null, got {value!r}")
+            arrays[name] = value
         elif value not in WRIST_SOURCES:
             raise ValueError(f"{where}: field 'wrist_source' must be one of {WRIST_SOURCES} or null, got {value!r}")
         else:
@@ -438,10 +453,10 @@ def read_records(
             if header is None:
                 if not isinstance(obj, dict) or obj.get("schema") != RECORD_SCHEMA:
                     raise ValueError(f"{where}: first line must be a header with schema {RECORD_SCHEMA!r}")
-                if obj.get("version") not in (RECORD_SCHEMA_VERSION, *RENAMED_FIELDS):
+                if obj.get("version") not in READ_VERSIONS:
                     raise ValueError(
                         f"{where}: field 'version' is {obj.get('version')!r}, this reader supports "
-                        f"{RECORD_SCHEMA_VERSION!r} and {', '.join(map(repr, RENAMED_FIELDS))}"
+                        f"{', '.join(map(repr, READ_VERSIONS))}"
                     )
                 header = obj
                 timing = StreamTiming.from_header(header, where, fps, max_duration_s, max_gap_s)

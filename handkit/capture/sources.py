@@ -115,11 +115,17 @@ class ImageSource:
     def describe(self) -> dict[str, Any]:
         size = _image_size(self.files[0])
         return {"kind": self.kind, "path": str(self.path), "fps": self.fps, "frames": len(self.files),
-                "width": size[0] if size else None, "height": size[1] if size else None}
+                "width": size[0] if size else None, "height": size[1] if size else None,
+                "files": [self.origin(p) for p in self.files]}
+
+    def origin(self, path: Path) -> str:
+        """An image's name relative to the source: its name in the folder, or the photo's file name."""
+        return path.relative_to(self.path).as_posix() if self.path.is_dir() else path.name
 
     def __iter__(self) -> Iterator[Frame]:
         for i, path in enumerate(self.files):
-            yield Frame(index=i, t=i / self.fps, rgb=read_rgb(path, i), K=self.K, name=str(path))
+            yield Frame(index=i, t=i / self.fps, rgb=read_rgb(path, i), K=self.K, name=str(path),
+                        origin=self.origin(path))
 
 
 class VideoSource:
@@ -203,7 +209,8 @@ class VideoSource:
                 if bgr.ndim == 2:
                     bgr = cv2.cvtColor(bgr, cv2.COLOR_GRAY2BGR)
                 rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-                yield Frame(index=i, t=t, rgb=rgb, K=self.K, name=f"{self.name}#{i}")
+                yield Frame(index=i, t=t, rgb=rgb, K=self.K, name=f"{self.name}#{i}",
+                            origin=None if self.camera else self.source.name)
                 t_prev, i = t, i + 1
         finally:
             cap.release()
@@ -292,7 +299,8 @@ class DatasetSource:
                 if d.shape != rgb.shape[:2]:
                     raise CaptureSourceError(f"{dpath}: frame {i}: depth {d.shape} differs from the image {rgb.shape[:2]}")
                 depth = d.astype(np.float32)
-            yield Frame(index=i, t=i / self.fps, rgb=rgb, depth=depth, K=self._K[r], name=str(path))
+            yield Frame(index=i, t=i / self.fps, rgb=rgb, depth=depth, K=self._K[r], name=str(path),
+                        origin=str(c["image_path"][r]))
 
 
 #: RealSense colour formats read -> cv2 conversion to RGB (None: already RGB).
@@ -386,7 +394,8 @@ class BagSource:
                     raise CaptureSourceError(f"{self.path}: frame {i}: {e}") from e
                 ts = color.get_timestamp() / 1000.0
                 t0 = ts if t0 is None else t0
-                yield Frame(index=i, t=ts - t0, rgb=rgb, depth=depth, K=K, name=f"{self.path}#{i}")
+                yield Frame(index=i, t=ts - t0, rgb=rgb, depth=depth, K=K, name=f"{self.path}#{i}",
+                            origin=self.path.name)
                 i += 1
         finally:
             pipeline.stop()

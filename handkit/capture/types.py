@@ -20,7 +20,9 @@ class Frame:
     index: frame number in its source (0-based); t: capture time, s; rgb: (H, W, 3) uint8, RGB
     order; depth: (H, W) mm registered to ``rgb`` (uint16 or float32, 0 = invalid) or None; K:
     (3, 3) colour intrinsics, px, or None when the source does not know them; name: where the frame
-    came from (file path, ``video.mp4#12``, ``camera:0#12``), for error messages.
+    came from (file path, ``video.mp4#12``, ``camera:0#12``), for error messages; origin: the file
+    it came from relative to the source's root (an image of a folder, a dataset's image path, a
+    photo's, video's or bag's file name), what records name; None for a camera.
     """
 
     index: int
@@ -29,6 +31,7 @@ class Frame:
     depth: np.ndarray | None = None
     K: np.ndarray | None = None
     name: str = ""
+    origin: str | None = None
 
     def __post_init__(self):
         if self.rgb.ndim != 3 or self.rgb.shape[2] != 3 or self.rgb.dtype != np.uint8:

@@ -197,3 +197,32 @@ def test_briefly_trained_handkit_networks_capture_the_clip(tmp_path, clip):
     _, frames = read_records(tmp_path / "run" / "records.jsonl")
     assert summary["frames"] == 91 and sum(len(f) for f in frames) == sum(summary["records"].values())
     assert (tmp_path / "run" / "annotated.mp4").is_file()
+
+
+@needs_mediapipe
+def test_a_folder_of_unrelated_photos_of_different_sizes_gives_records_naming_each_image(tmp_path, clip):
+    """Two frames of the clip saved as photos (one cropped to another size) and one photo alone: each
+    image is captured afresh, every record names its image, the header lists them in order, and the
+    annotated output is one PNG per image at that image's own size."""
+    cap = cv2.VideoCapture(str(clip[0]))
+    shots = []
+    for _ in range(46):
+        shots.append(cap.read()[1])
+    cap.release()
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    cv2.imwrite(str(photos / "IMG_2.png"), shots[0])
+    cv2.imwrite(str(photos / "IMG_10.jpg"), shots[45][16:240, :200])  # 200 x 224 px
+    summary = capture(compose_config("capture", [f"source={photos}", "backend=mediapipe"], tmp_path / "run"))
+    header, frames = read_records(tmp_path / "run" / "records.jsonl")
+    assert header["mode"] == "stills" and summary["mode"] == "stills"
+    assert header["source"]["files"] == ["IMG_2.png", "IMG_10.jpg"]  # natural order
+    assert [{r.source for r in f} for f in frames] == [{"IMG_2.png"}, {"IMG_10.jpg"}]
+    assert all(len(f) >= 1 for f in frames)  # seen once each, recorded (no tracker confirmation wait)
+    sheet = tmp_path / "run" / "annotated"
+    assert sorted(p.name for p in sheet.glob("*.png")) == ["IMG_10.png", "IMG_2.png"]
+    assert cv2.imread(str(sheet / "IMG_10.png")).shape[:2] == (224, 200)
+    assert cv2.imread(str(sheet / "IMG_2.png")).shape[:2] == (256, 256)
+    one = capture(compose_config("capture", [f"source={photos / 'IMG_2.png'}", "backend=mediapipe"], tmp_path / "one"))
+    _, frames = read_records(tmp_path / "one" / "records.jsonl")
+    assert sum(one["records"].values()) == len(frames[0]) >= 1 and frames[0][0].source == "IMG_2.png"

@@ -108,7 +108,7 @@ def test_validation_names_line_and_field(tmp_path, edit, match):
 def test_version_1_0_files_with_the_joints_field_still_read(tmp_path):
     path = write_records(tmp_path / "s.jsonl", stream(), source="test")
     lines = [json.loads(line) for line in path.read_text().splitlines()]
-    assert lines[0]["version"] == "1.1" and "kp3d_rel" in lines[1] and "joints" not in lines[1]
+    assert lines[0]["version"] == "1.2" and "kp3d_rel" in lines[1] and "joints" not in lines[1]
     old = [lines[0] | {"version": "1.0"}] + [{("joints" if k == "kp3d_rel" else k): v for k, v in o.items()}
                                              for o in lines[1:]]
     path.write_text("".join(json.dumps(o) + "\n" for o in old))
@@ -121,7 +121,21 @@ def test_version_1_0_files_with_the_joints_field_still_read(tmp_path):
     with pytest.raises(ValueError, match=r":2: field 'joints': expected shape"):  # named as the file names it
         read_records(path)
     path.write_text("".join(json.dumps(o) + "\n" for o in lines[:1] + old[1:]))
-    with pytest.raises(ValueError, match=r":2: missing field 'kp3d_rel'"):  # a 1.1 file has no 'joints'
+    with pytest.raises(ValueError, match=r":2: missing field 'kp3d_rel'"):  # a 1.2 file has no 'joints'
+        read_records(path)
+
+
+def test_the_source_field_is_read_from_version_1_2_and_refused_in_older_files(tmp_path):
+    recs = [[dataclasses.replace(r, source="shots/IMG_1.jpg") for r in stream()[0]]]
+    path = write_records(tmp_path / "s.jsonl", recs)
+    _, frames = read_records(path)
+    assert [r.source for r in frames[0]] == ["shots/IMG_1.jpg"] * len(recs[0])
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    path.write_text("".join(json.dumps(o) + "\n" for o in [lines[0] | {"version": "1.1"}] + lines[1:]))
+    with pytest.raises(ValueError, match=r":2: unknown field 'source'"):  # version 1.1 had no such field
+        read_records(path)
+    path.write_text("".join(json.dumps(o) + "\n" for o in lines[:1] + [lines[1] | {"source": 3}]))
+    with pytest.raises(ValueError, match=r":2: field 'source' must be a file name"):
         read_records(path)
 
 

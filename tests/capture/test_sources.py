@@ -47,11 +47,14 @@ def test_image_folder_natural_order_times_and_header(tmp_path):
     src = ImageSource(tmp_path, fps=10.0, K=K)
     frames = list(src)
     assert [Path(f.name).name for f in frames] == ["f1.jpg", "f2.png", "f10.png"]
+    assert [f.origin for f in frames] == ["f1.jpg", "f2.png", "f10.png"]  # relative to the folder
     assert [f.index for f in frames] == [0, 1, 2]
     assert [f.t for f in frames] == pytest.approx([0.0, 0.1, 0.2])
     assert frames[1].rgb.shape == (48, 64, 3) and frames[1].rgb[0, 0, 2] == 20 and frames[1].rgb[0, 0, 0] == 0  # BGR -> RGB
     assert np.array_equal(frames[0].K, K) and frames[0].depth is None
-    assert src.describe() == {"kind": "images", "path": str(tmp_path), "fps": 10.0, "frames": 3, "width": 64, "height": 48}
+    assert src.describe() == {"kind": "images", "path": str(tmp_path), "fps": 10.0, "frames": 3, "width": 64, "height": 48,
+                              "files": ["f1.jpg", "f2.png", "f10.png"]}
+    assert [f.origin for f in ImageSource(tmp_path / "f2.png")] == ["f2.png"]
     assert len(list(src)) == 3  # iterates again
 
 

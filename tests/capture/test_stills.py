@@ -47,3 +47,14 @@ def test_videos_stay_videos_unless_forced(photos, tmp_path):
     assert stills_settings({**SETTINGS, "stills": False}, ImageSource(photos)) is None
     with pytest.raises(ValueError, match="stills"):
         stills_settings({**SETTINGS, "stills": "sometimes"}, source)
+
+
+def test_hands_found_but_no_record_written_names_the_cause():
+    from handkit.cli.capture import no_records_cause
+
+    base = {"detections": 3, "records": {"left": 0, "right": 0}, "unconfirmed": 3, "no_wrist": 0}
+    why = no_records_cause(base, SETTINGS)
+    assert "3 detections were not confirmed by the tracker (tracker.min_hits=2" in why and "stills=true" in why
+    assert "no absolute wrist" in no_records_cause({**base, "unconfirmed": 0, "no_wrist": 3}, SETTINGS)
+    assert no_records_cause({**base, "records": {"left": 1, "right": 0}}, SETTINGS) is None
+    assert no_records_cause({**base, "detections": 0}, SETTINGS) is None
