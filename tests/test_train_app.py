@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import math
+import signal
 import warnings
 
 import lightning as L
@@ -178,3 +179,48 @@ def test_init_from_starts_a_new_run_from_a_checkpoints_network_and_refuses_anoth
         fit("wider", "trainer.max_steps=1", f"init_from={first}", "model.channels=16")
     with pytest.raises(ValueError, match="give one"):
         fit("both", "trainer.max_steps=1", f"init_from={first}", f"ckpt_path={first}")
+
+
+class Validated(Linear):
+    """Linear with a validation metric that only gets worse: the best checkpoint is the first one."""
+
+    def validation_step(self, batch, batch_idx):
+        self.log("val/score", -float(self.global_step))
+
+    def val_dataloader(self):
+        return DataLoader(TensorDataset(torch.randn(2, 2)), batch_size=2)
+
+
+def _steps_in(path):
+    return torch.load(path, map_location="cpu", weights_only=False)["global_step"]
+
+
+def test_last_ckpt_holds_the_last_step_not_the_best_one(tmp_path):
+    ckpt = RunCheckpoint(dirpath=tmp_path, auto_insert_metric_name=False, save_last=True, save_top_k=1,
+                         monitor="val/score", mode="max")
+    trainer = L.Trainer(callbacks=[ckpt], logger=False, enable_model_summary=False, enable_progress_bar=False,
+                        max_epochs=-1, max_steps=7, val_check_interval=3, check_val_every_n_epoch=None)
+    trainer.fit(Validated())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["last.ckpt", "step000003.ckpt"]  # best: the first
+    assert _steps_in(tmp_path / "step000003.ckpt") == 3
+    assert _steps_in(tmp_path / "last.ckpt") == 7  # the run's end, after its last validation at step 6
+
+
+class Interrupted(Linear):
+    def training_step(self, batch, batch_idx):
+        if self.global_step == 5:
+            raise KeyboardInterrupt
+        return super().training_step(batch, batch_idx)
+
+
+def test_ctrl_c_leaves_a_last_ckpt_at_the_step_reached(tmp_path):
+    ckpt = RunCheckpoint(dirpath=tmp_path, auto_insert_metric_name=False, save_last=True)
+    trainer = L.Trainer(callbacks=[ckpt], logger=False, enable_model_summary=False, enable_progress_bar=False,
+                        max_epochs=-1, max_steps=200)
+    sigint = signal.getsignal(signal.SIGINT)
+    try:
+        with pytest.raises(SystemExit):  # Lightning's graceful shutdown after Ctrl-C
+            trainer.fit(Interrupted())
+    finally:
+        signal.signal(signal.SIGINT, sigint)  # Lightning ignores further Ctrl-C after the first
+    assert _steps_in(tmp_path / "last.ckpt") == 5  # resumable with ckpt_path=.../last.ckpt

@@ -49,9 +49,42 @@ class StepProgressBar(RichProgressBar):
 
 class RunCheckpoint(ModelCheckpoint):
     """:class:`ModelCheckpoint` whose files are named by the run's unit when ``filename`` is not set:
-    ``step000800.ckpt`` on a step-limited run, ``epoch003.ckpt`` otherwise (plus ``last.ckpt``)."""
+    ``step000800.ckpt`` on a step-limited run, ``epoch003.ckpt`` otherwise, and whose ``last.ckpt``
+    is the last step: Lightning writes ``last`` only when a top-k checkpoint is written, so with
+    ``save_top_k: 1`` it held the best step, and a run ending after its last validation lost its
+    final steps. Here ``last.ckpt`` is rewritten after every validation and at the end of training,
+    and on Ctrl-C or SIGTERM (one process) at the step reached, so ``ckpt_path=.../last.ckpt``
+    resumes where the run stopped."""
+
+    _last_file_step: int = -1  # the global step last.ckpt holds
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
         if self.filename is None:
             self.filename = "step{step:06d}" if step_limited(trainer) else "epoch{epoch:03d}"
         super().setup(trainer, pl_module, stage)
+
+    def _save_last_checkpoint(self, trainer: L.Trainer, monitor_candidates: dict[str, Any]) -> None:
+        super()._save_last_checkpoint(trainer, monitor_candidates)
+        if self.save_last:
+            self._last_file_step = trainer.global_step
+
+    def _save_last_now(self, trainer: L.Trainer) -> None:
+        """Write ``last.ckpt`` at the current step unless it holds it already (fitting only)."""
+        from lightning.pytorch.trainer.states import TrainerFn
+
+        if (not self.save_last or trainer.fast_dev_run or trainer.sanity_checking or trainer.global_step == 0
+                or trainer.state.fn != TrainerFn.FITTING or self._last_file_step == trainer.global_step):
+            return
+        self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
+
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        super().on_validation_end(trainer, pl_module)
+        self._save_last_now(trainer)
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._save_last_now(trainer)
+
+    def on_exception(self, trainer: L.Trainer, pl_module: L.LightningModule, exception: BaseException) -> None:
+        super().on_exception(trainer, pl_module, exception)
+        if isinstance(exception, (KeyboardInterrupt, SystemExit)) and trainer.world_size == 1:
+            self._save_last_now(trainer)
