@@ -17,10 +17,13 @@ GESTURE_FUSED := $(GESTURE_RUNS)/classifiers/2_cls_handclasnet/checkpoints/last
 PRETRAINED_RUNS ?= runs/pretrained
 PRETRAINED := handkit/pretrained
 DET_CMD := handkit-train experiment=det_centernet preset=cpu_converge data.classes=sides
+# the detector's second segment: 3000 more steps from the first one's weights (lr x0.1 for the last 500)
+DET_TUNE_CMD := $(DET_CMD) init_from=$(PRETRAINED_RUNS)/hand_detector/checkpoints/last.ckpt \
+	trainer.max_steps=3000 'task.optimizer.milestones=[2500]'
 POSE_CMD := handkit-train experiment=pose3d_full preset=cpu_converge
 CLS_CMD := handkit-train experiment=cls_handclasnet preset=cpu_converge
 
-.PHONY: install demo demo-detection demo-teleop demo-capture demo-gestures pretrained test test-slow bench clean-runs
+.PHONY: install demo demo-detection demo-teleop demo-capture demo-gestures pretrained test test-slow lint bench clean-runs
 
 install: $(STAMP)
 
@@ -107,17 +110,23 @@ demo-teleop: install
 # export, model cards. A rebuild gives the same metrics within the seed spread, not the same bytes.
 pretrained: install
 	OMP_NUM_THREADS=1 $(BIN)/$(DET_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/hand_detector
+	OMP_NUM_THREADS=1 $(BIN)/$(DET_TUNE_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/hand_detector_finetune
 	OMP_NUM_THREADS=1 $(BIN)/$(POSE_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/hand_pose3d
 	OMP_NUM_THREADS=1 $(BIN)/$(CLS_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/gesture_classifier
-	$(BIN)/handkit-export ckpt_path=$(PRETRAINED_RUNS)/hand_detector/checkpoints/last.ckpt --out $(PRETRAINED)/hand_detector.onnx --force
+	$(BIN)/handkit-export ckpt_path=$(PRETRAINED_RUNS)/hand_detector_finetune/checkpoints/last.ckpt --out $(PRETRAINED)/hand_detector.onnx --force
 	$(BIN)/handkit-export ckpt_path=$(PRETRAINED_RUNS)/hand_pose3d/checkpoints/last.ckpt --out $(PRETRAINED)/hand_pose3d.onnx --force
 	$(BIN)/handkit-export ckpt_path=$(PRETRAINED_RUNS)/gesture_classifier/checkpoints/last.ckpt --out $(PRETRAINED)/gesture_classifier.onnx --force
-	$(BIN)/python -m handkit.pretrained.card detector $(PRETRAINED_RUNS)/hand_detector --command "$(DET_CMD)"
+	$(BIN)/python -m handkit.pretrained.card detector $(PRETRAINED_RUNS)/hand_detector_finetune --command "$(DET_CMD)" \
+		--note "two segments: $(DET_CMD) (2500 steps), then $(DET_TUNE_CMD)"
 	$(BIN)/python -m handkit.pretrained.card pose $(PRETRAINED_RUNS)/hand_pose3d --command "$(POSE_CMD)"
 	$(BIN)/python -m handkit.pretrained.card classifier $(PRETRAINED_RUNS)/gesture_classifier --command "$(CLS_CMD)"
 
 test: install
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
+# ruff's default rules (the pinned ruff of the dev extra) over the library, tools, tests and benchmarks
+lint: install
+	$(BIN)/ruff check .
 
 test-slow: install
 	$(BIN)/python -m pytest -q -m slow $(PYTEST_ARGS)

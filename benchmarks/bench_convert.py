@@ -14,9 +14,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.machine
 
-from benchmarks.machine import machine_line  # noqa: E402
-from data_tools.convert import create_converter, run_conversion  # noqa: E402
-from data_tools.fixtures.freihand import make_freihand  # noqa: E402
+from benchmarks.machine import machine_line
+from data_tools.convert import create_converter, run_conversion
+from data_tools.fixtures.freihand import make_freihand
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
@@ -35,9 +35,9 @@ def main() -> None:
     lines = [
         "# Conversion throughput",
         "",
-        f"`python benchmarks/bench_convert.py --samples {args.samples}`: FreiHAND layout, {n} records "
+        (f"`python benchmarks/bench_convert.py --samples {args.samples}`: FreiHAND layout, {n} records "
         f"({args.samples} annotations x 4 image versions), shards of {args.shard_size}, JSON parsing, "
-        "image headers, Parquet shards, merge and atomic rename included.",
+        "image headers, Parquet shards, merge and atomic rename included."),
         "",
         "| converter | records | seconds | records/s |",
         "| --- | ---: | ---: | ---: |",

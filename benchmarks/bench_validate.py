@@ -16,10 +16,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.* and data_tools.*
 
-from benchmarks.machine import machine_line  # noqa: E402
+from benchmarks.machine import machine_line
+from data_tools.fixtures.projected_hands import many_hands_dataset
 from handkit.data.synth import generate_dataset
 from handkit.data.validate import validate_dataset
-from data_tools.fixtures.projected_hands import many_hands_dataset
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
@@ -55,8 +55,8 @@ def main() -> None:
     lines = [
         "# `handkit-data validate` speed",
         "",
-        f"`python benchmarks/bench_validate.py --samples {args.samples} --per-sample {args.per_sample} --files {args.files}`: "
-        f"{n} hands in {args.samples} samples, all checks but the file check, best of {args.repeats}.",
+        (f"`python benchmarks/bench_validate.py --samples {args.samples} --per-sample {args.per_sample} --files {args.files}`: "
+        f"{n} hands in {args.samples} samples, all checks but the file check, best of {args.repeats}."),
         "",
         "| hands | seconds | hands/s |",
         "| ---: | ---: | ---: |",

@@ -144,7 +144,7 @@ def render_gesture_preview(
     ``per_class`` random hands of that class, each the gated RGB crop beside its depth input
     (:class:`handkit.data.gesture_datamodule.GestureDataset`, no augmentation; depth -1..1 over
     the gate shown near = bright (viridis), off-hand black). A class with no hand shows a placeholder."""
-    from handkit.capture.gesture_crop import OFF_HAND
+    from handkit.data.gesture_crop import OFF_HAND
     from handkit.data.gesture_datamodule import GestureDataset
     from handkit.hand.gestures import class_set
 

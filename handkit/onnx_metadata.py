@@ -74,7 +74,7 @@ def imagenet_input(channels: tuple[str, ...] = ("R", "G", "B"), scaling: str = "
                      tuple(round(float(s), 6) for s in IMAGENET_STD))
 
 
-#: The classifier's ``depth`` stream (:func:`handkit.capture.gesture_crop.depth_input`).
+#: The classifier's ``depth`` stream (:func:`handkit.data.gesture_crop.depth_input`).
 GESTURE_DEPTH_INPUT = InputSpec(
     ("depth",), "(depth mm - the hand's median depth mm) / (gate_mm / 2) on the hand, 1.0 off it", (0.0,), (1.0,))
 

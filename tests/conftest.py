@@ -13,7 +13,10 @@ from omegaconf import DictConfig, open_dict
 
 from handkit.config import CONF_DIR, register_resolvers
 
-torch.set_num_threads(2)
+# One intra-op thread: the suite's networks are tiny, so a second thread buys little on an idle
+# 2-core machine and costs 5-9x when the other core is busy (OpenMP threads spin waiting for it:
+# test_pose3dnet's fixed-batch run took 5 s at one thread, 25-59 s at two beside another job).
+torch.set_num_threads(1)
 register_resolvers()
 
 

@@ -11,7 +11,7 @@ from handkit.skeleton import REFERENCE_BONES, ROOT_JOINTS, SIDES
 
 
 def _module(root, **kw):
-    args = dict(root=str(root), batch_size=4, input_size=32, crop_enlarge=1.2, augment=None)
+    args = {"root": str(root), "batch_size": 4, "input_size": 32, "crop_enlarge": 1.2, "augment": None}
     args.update(kw)
     dm = Pose3DDataModule(**args)
     dm.setup()

@@ -33,8 +33,8 @@ def make_fk_dataset(root: Path, seed: int = 0, extra_instances=(), with_bodies: 
     weights = {"left": 0.0, "right": 0.0}
     for i, split in enumerate(SPLITS):
         sid = f"fk/{i:06d}"
-        samples.append(dict(sample_id=sid, dataset="fk", split=split, image_path=f"rgb/{i:06d}.png",
-                            image_width=640, image_height=480))
+        samples.append({"sample_id": sid, "dataset": "fk", "split": split, "image_path": f"rgb/{i:06d}.png",
+                            "image_width": 640, "image_height": 480})
         body = rng.uniform([100, 100], [540, 380], (NUM_BODY_KEYPOINTS, 2))
         for j, side in enumerate(("left", "right")):
             w_i, e_i = BODY_ARM_CHAINS[side]
@@ -49,11 +49,11 @@ def make_fk_dataset(root: Path, seed: int = 0, extra_instances=(), with_bodies: 
             state[15:] = 0  # ring / little not annotated: their (far away) coordinates must not count
             kp[15:] = c + 500.0
             kp[:15] += c - kp[:15].mean(axis=0)  # the annotated joints average to c exactly
-            instances.append(dict(sample_id=sid, instance_id=j, hand_side=side, side_source="annotation",
-                                  bbox_xyxy=[*(c - half), *(c + half)], bbox_source="annotation",
-                                  kp2d=kp, kp2d_state=state, body_id=100 + i))
+            instances.append({"sample_id": sid, "instance_id": j, "hand_side": side, "side_source": "annotation",
+                                  "bbox_xyxy": [*(c - half), *(c + half)], "bbox_source": "annotation",
+                                  "kp2d": kp, "kp2d_state": state, "body_id": 100 + i})
         state = np.full(NUM_BODY_KEYPOINTS, 2, np.uint8)
-        bodies.append(dict(body_id=100 + i, sample_id=sid, format=BODY_FORMAT, kp2d=body, kp2d_state=state))
+        bodies.append({"body_id": 100 + i, "sample_id": sid, "format": BODY_FORMAT, "kp2d": body, "kp2d_state": state})
     instances.extend(extra_instances)
     sample_tab = schema.table_from_records("samples", samples)
     with schema.atomic_dataset_dir(root) as tmp:
@@ -66,9 +66,9 @@ def make_fk_dataset(root: Path, seed: int = 0, extra_instances=(), with_bodies: 
 def _hand(sample: int, k: int, side: str = "left", body_id: int | None | str = "own") -> dict:
     """An extra hand of sample ``sample`` (a box, no joints) linked to its own body by default."""
     c = np.array([320.0, 240.0])
-    return dict(sample_id=f"fk/{sample:06d}", instance_id=k, hand_side=side, side_source="annotation",
-                bbox_xyxy=[*(c - 10), *(c + 10)], bbox_source="annotation",
-                body_id=100 + sample if body_id == "own" else body_id)
+    return {"sample_id": f"fk/{sample:06d}", "instance_id": k, "hand_side": side, "side_source": "annotation",
+                "bbox_xyxy": [*(c - 10), *(c + 10)], "bbox_source": "annotation",
+                "body_id": 100 + sample if body_id == "own" else body_id}
 
 
 def _pooled(weights: dict) -> float:

@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from handkit.capture.gesture_crop import depth_input, enlarged_box, gesture_crop, hand_median_depth
+from handkit.data.gesture_crop import depth_input, enlarged_box, gesture_crop, hand_median_depth
 from handkit.losses import gesture_classification_loss
 from handkit.models import create_model, list_models
 from handkit.models.handclasnet import product_fusion

@@ -1,4 +1,4 @@
-"""Evaluation protocols of the pose task (handkit.tasks.pose3d.score_pose3d) on constructed cases."""
+"""Evaluation protocols of the pose task (handkit.metrics.pose3d.score_pose3d) on constructed cases."""
 
 from pathlib import Path
 
@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from handkit.config import CONF_DIR
-from handkit.tasks.pose3d import score_pose3d
+from handkit.metrics.pose3d import score_pose3d
 
 PROTOCOLS = {p.stem: yaml.safe_load(p.read_text()) for p in (Path(CONF_DIR) / "protocol").glob("*.yaml")}
 TRAINED = {"root_joint": "middle_mcp", "scale_bone": "middle_mcp_pip"}

@@ -20,10 +20,10 @@ def api_blocks() -> list[str]:
     """The ```python blocks of the README section headed "Python API"."""
     text = README.read_text()
     start = text.index("### Python API")
-    heading = re.compile(r"^#{1,3} ", flags=re.M)  # the next heading (code comments are indented or in fences)
+    heading = re.compile(r"^#{1,3} ", flags=re.MULTILINE)  # the next heading (code comments are indented or in fences)
     section = text[start:]
     nxt = [m.start() for m in heading.finditer(section) if m.start() > 0 and not _in_fence(section, m.start())]
-    return re.findall(r"```python\n(.*?)```", section[: nxt[0] if nxt else None], flags=re.S)
+    return re.findall(r"```python\n(.*?)```", section[: nxt[0] if nxt else None], flags=re.DOTALL)
 
 
 def _in_fence(text: str, pos: int) -> bool:

@@ -8,8 +8,9 @@ import pytest
 
 from handkit.metrics.record import write_metrics
 from handkit.outputs import OutputError
-from handkit.reports.teleop import LOG_FILE, teleop_table, trajectory_plot
+from handkit.reports.teleop import LOG_FILE, teleop_table
 from handkit.teleop.scoring import score_run
+from handkit.teleop.snapshots import trajectory_plot
 
 BENCH = {
     "arm_kp": [800, 800, 400, 400, 150, 150, 150],

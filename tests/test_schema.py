@@ -8,8 +8,8 @@ def _samples():
     return S.table_from_records(
         "samples",
         [
-            dict(sample_id="a", dataset="t", split="train", image_path="a.png", image_width=8, image_height=6, K=np.eye(3)),
-            dict(sample_id="b", dataset="t", split="val", image_path="b.png", image_width=8, image_height=6),
+            {"sample_id": "a", "dataset": "t", "split": "train", "image_path": "a.png", "image_width": 8, "image_height": 6, "K": np.eye(3)},
+            {"sample_id": "b", "dataset": "t", "split": "val", "image_path": "b.png", "image_width": 8, "image_height": 6},
         ],
     )
 
@@ -19,8 +19,8 @@ def _instances():
     return S.table_from_records(
         "instances",
         [
-            dict(sample_id="a", instance_id=0, hand_side="left", side_source="synthetic", bbox_xyxy=[1, 2, 3, 4],
-                 bbox_source="synthetic", kp3d=kp3d, kp3d_state=np.full(21, 3), polygon=np.zeros((5, 2))),
+            {"sample_id": "a", "instance_id": 0, "hand_side": "left", "side_source": "synthetic", "bbox_xyxy": [1, 2, 3, 4],
+                 "bbox_source": "synthetic", "kp3d": kp3d, "kp3d_state": np.full(21, 3), "polygon": np.zeros((5, 2))},
         ],
     )
 
@@ -44,10 +44,10 @@ def test_roundtrip_preserves_values_shapes_and_nulls(tmp_path):
 
 def test_wrong_shape_and_unknown_column_are_named():
     with pytest.raises(ValueError, match="kp3d"):
-        S.table_from_records("instances", [dict(sample_id="a", instance_id=0, hand_side="left", side_source="none",
-                                                 bbox_xyxy=[0, 0, 1, 1], bbox_source="annotation", kp3d=np.zeros(5))])
+        S.table_from_records("instances", [{"sample_id": "a", "instance_id": 0, "hand_side": "left", "side_source": "none",
+                                                 "bbox_xyxy": [0, 0, 1, 1], "bbox_source": "annotation", "kp3d": np.zeros(5)}])
     with pytest.raises(ValueError, match="bogus"):
-        S.table_from_records("samples", [dict(sample_id="a", bogus=1)])
+        S.table_from_records("samples", [{"sample_id": "a", "bogus": 1}])
 
 
 def test_atomic_dir_leaves_nothing_on_failure_and_keeps_old_data(tmp_path):

@@ -224,3 +224,23 @@ def test_ctrl_c_leaves_a_last_ckpt_at_the_step_reached(tmp_path):
     finally:
         signal.signal(signal.SIGINT, sigint)  # Lightning ignores further Ctrl-C after the first
     assert _steps_in(tmp_path / "last.ckpt") == 5  # resumable with ckpt_path=.../last.ckpt
+
+
+def test_outside_a_terminal_the_progress_is_logged_as_lines(tmp_path, monkeypatch, caplog):
+    monkeypatch.setattr(StepProgressBar, "in_terminal", staticmethod(lambda: False))
+    bar = StepProgressBar(log_every_percent=50)
+    trainer = L.Trainer(callbacks=[bar], logger=False, enable_model_summary=False, enable_checkpointing=False,
+                        max_epochs=-1, max_steps=6)
+    with caplog.at_level(logging.INFO, logger="handkit.progress"):
+        trainer.fit(Linear())
+    lines = [r.getMessage() for r in caplog.records if r.name == "handkit.progress"]
+    assert [line.split(",")[0] for line in lines] == ["step 3/6 (50%)", "step 6/6 (100%)"]
+    assert "s/step" in lines[0] and "left" in lines[0] and "left" not in lines[1]
+
+
+def test_progress_line_reads_as_a_person_expects():
+    from handkit.cli.callbacks import progress_line
+
+    assert progress_line(300, 3000, 2.1, {"train/loss": 2.3125, "lr": 1e-3}) == (
+        "step 300/3000 (10%), train/loss 2.312, 2.10 s/step, about 1:34:30 left")
+    assert progress_line(0, -1, None, {}) == "step 0"

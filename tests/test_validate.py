@@ -35,12 +35,12 @@ def make_records(seed: int = 0) -> tuple[list[dict], list[dict], list[dict]]:
     for i, split in enumerate(SPLITS):
         sid = f"tiny/{i:06d}"
         samples.append(
-            dict(
-                sample_id=sid, dataset="tiny", split=split, image_path=f"rgb/{i:06d}.png",
-                image_width=W, image_height=H, depth_path=f"depth/{i:06d}.png", depth_encoding="uint16_mm",
-                depth_width=W, depth_height=H, mask_path=f"mask/{i:06d}.png", K=K,
-                gesture="open" if i % 2 else "fist",
-            )
+            {
+                "sample_id": sid, "dataset": "tiny", "split": split, "image_path": f"rgb/{i:06d}.png",
+                "image_width": W, "image_height": H, "depth_path": f"depth/{i:06d}.png", "depth_encoding": "uint16_mm",
+                "depth_width": W, "depth_height": H, "mask_path": f"mask/{i:06d}.png", "K": K,
+                "gesture": "open" if i % 2 else "fist",
+            }
         )
         for j, side in enumerate(("left", "right")):
             centre = np.array([-40.0 if side == "left" else 40.0, 0.0, 400.0])
@@ -51,25 +51,25 @@ def make_records(seed: int = 0) -> tuple[list[dict], list[dict], list[dict]]:
                 state[15:] = 0  # ring and little fingers not annotated on the right hand
             box = [*kp2d[state > 0].min(axis=0), *kp2d[state > 0].max(axis=0)]
             instances.append(
-                dict(
-                    sample_id=sid, instance_id=j, hand_side=side, side_source="synthetic",
-                    bbox_xyxy=box, bbox_source="keypoint_extent", kp2d=kp2d, kp2d_state=state,
-                    kp3d=kp3d, kp3d_state=state, kp3d_frame="color_camera", body_id=i,
-                )
+                {
+                    "sample_id": sid, "instance_id": j, "hand_side": side, "side_source": "synthetic",
+                    "bbox_xyxy": box, "bbox_source": "keypoint_extent", "kp2d": kp2d, "kp2d_state": state,
+                    "kp3d": kp3d, "kp3d_state": state, "kp3d_frame": "color_camera", "body_id": i,
+                }
             )
         body = rng.uniform([5, 5], [W - 5, H - 5], (NUM_BODY_KEYPOINTS, 2)).astype(np.float32)
         bodies.append(
-            dict(
-                body_id=i, sample_id=sid, format=BODY_FORMAT, kp2d=body,
-                kp2d_state=np.full(NUM_BODY_KEYPOINTS, 2, np.uint8),
-            )
+            {
+                "body_id": i, "sample_id": sid, "format": BODY_FORMAT, "kp2d": body,
+                "kp2d_state": np.full(NUM_BODY_KEYPOINTS, 2, np.uint8),
+            }
         )
     # one hand without keypoints
     instances.append(
-        dict(
-            sample_id="tiny/000003", instance_id=2, hand_side="unknown", side_source="none",
-            bbox_xyxy=[1, 2, 10, 12], bbox_source="annotation",
-        )
+        {
+            "sample_id": "tiny/000003", "instance_id": 2, "hand_side": "unknown", "side_source": "none",
+            "bbox_xyxy": [1, 2, 10, 12], "bbox_source": "annotation",
+        }
     )
     return samples, instances, bodies
 

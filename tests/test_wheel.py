@@ -19,7 +19,7 @@ SOURCES = ("pyproject.toml", "setup.py", "README.md", "conf", "handkit", "data_t
 
 
 def run(cmd: list[str], cwd: Path, env: dict[str, str]) -> str:
-    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == 0, f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
     return proc.stdout
 
@@ -50,8 +50,8 @@ def installed(tmp_path_factory) -> Path:
 @pytest.mark.slow  # about a minute (a wheel build and four app starts): .ci/run runs it after the default suite
 def test_the_wheel_carries_conf_and_its_apps_run_outside_the_checkout(installed, tmp_path, synth_crops):
     env = {k: v for k, v in os.environ.items() if k not in ("HANDKIT_CONF", "PYTHONPATH")}
-    where = run([str(installed / "python"), "-c", "import handkit, handkit.config as c; print(handkit.__file__); "
-                 "print(c.CONF_DIR)"], tmp_path, env).split()
+    where = run([str(installed / "python"), "-c", ("import handkit, handkit.config as c; print(handkit.__file__); "
+                 "print(c.CONF_DIR)")], tmp_path, env).split()
     assert all(str(installed.parent) in w for w in where), where  # the installed package and its own conf/
     job = run([str(installed / "handkit-train"), "experiment=pose3d_baseline", "--cfg", "job"], tmp_path, env)
     assert "pose3dnet" in job and "cascade: false" in job

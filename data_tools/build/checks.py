@@ -49,9 +49,9 @@ import numpy as np
 import pyarrow as pa
 
 from data_tools.build.sheet import resolve_classes, sample_meta
-from handkit.capture.gesture_crop import hand_median_depth
 from handkit.checks import check_number
 from handkit.data.depth import load_depth_mm
+from handkit.data.gesture_crop import hand_median_depth
 from handkit.data.schema import column_array, path_under
 from handkit.hand.gestures import ClassSet
 from handkit.skeleton import BODY_ARM_CHAINS, BODY_FORMAT, SIDE_SWAP

@@ -1,6 +1,6 @@
 """The inference side of HandClasNet (paper B, SPEC §5): hand boxes of an RGB-D frame -> gesture
-probabilities, with the crop step training uses (:func:`~handkit.capture.gesture_crop.gesture_crop`,
-:func:`~handkit.capture.gesture_crop.depth_input`, :func:`~handkit.data.transforms.to_tensor_image`),
+probabilities, with the crop step training uses (:func:`~handkit.data.gesture_crop.gesture_crop`,
+:func:`~handkit.data.gesture_crop.depth_input`, :func:`~handkit.data.transforms.to_tensor_image`),
 from a training checkpoint (torch) or its ``handkit-export`` ONNX graph (ONNX Runtime).
 Units: px, mm."""
 
@@ -15,10 +15,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from handkit.capture.gesture_crop import depth_input, enlarged_box, gesture_crop
 from handkit.capture.types import Frame
 from handkit.checkpoints import load_run_network
 from handkit.checks import check_number
+from handkit.data.gesture_crop import depth_input, enlarged_box, gesture_crop
 from handkit.data.transforms import to_tensor_image
 from handkit.hand.gestures import class_set
 from handkit.inference import InferencePath, inference_path

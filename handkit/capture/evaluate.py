@@ -1,5 +1,5 @@
 """Score a capture backend (e.g. the pretrained MediaPipe Hands) on a unified-format dataset split,
-with the 3D protocols of :func:`handkit.tasks.pose3d.score_pose3d` and the 2D metrics of
+with the 3D protocols of :func:`handkit.metrics.pose3d.score_pose3d` and the 2D metrics of
 :func:`handkit.metrics.pose2d.pose2d_metrics`: the library side of ``handkit-eval backend=...``.
 
 A backend is a different method from the project's networks: it runs on the whole image with its
@@ -55,8 +55,8 @@ from handkit.capture.types import Frame, HandDetection
 from handkit.checks import check_number
 from handkit.data.schema import column_array, read_dataset
 from handkit.metrics.pose2d import pose2d_metrics
+from handkit.metrics.pose3d import score_pose3d
 from handkit.skeleton import NUM_HAND_JOINTS, REFERENCE_BONES, ROOT_JOINTS, WRIST
-from handkit.tasks.pose3d import score_pose3d
 
 #: Report labels of the backends' rows (a different method from the project's networks).
 BACKEND_LABELS: dict[str, str] = {

@@ -4,6 +4,9 @@ otherwise (``conf/callbacks/default.yaml`` selects them)."""
 
 from __future__ import annotations
 
+import logging
+import sys
+import time
 from typing import Any
 
 import lightning as L
@@ -15,12 +18,59 @@ def step_limited(trainer: L.Trainer) -> bool:
     return trainer.max_steps > 0 and trainer.max_epochs in (None, -1)
 
 
+log = logging.getLogger("handkit.progress")
+
+
+def progress_line(step: int, total: int, per_step_s: float | None, metrics: dict[str, Any]) -> str:
+    """``step 300/3000 (10%), train/loss 2.31, 2.10 s/step, about 1:34:30 left`` (``total`` <= 0: not
+    step-limited; ``per_step_s``: seconds per step so far, None before a step; ``metrics``: the
+    progress bar's numbers, of which the losses are shown)."""
+    parts = [f"step {step}/{total} ({100.0 * step / total:.0f}%)" if total > 0 else f"step {step}"]
+    parts += [f"{k} {float(v):.4g}" for k, v in metrics.items() if "loss" in k]
+    if per_step_s is not None:
+        parts.append(f"{per_step_s:.2f} s/step")
+        if total > step:
+            left = int(per_step_s * (total - step))
+            parts.append(f"about {left // 3600}:{left // 60 % 60:02d}:{left % 60:02d} left")
+    return ", ".join(parts)
+
+
 class StepProgressBar(RichProgressBar):
     """Rich progress bar whose training bar reads ``Steps 300/800`` (optimizer steps of ``max_steps``,
     across epoch boundaries) on a step-limited run, instead of Lightning's ``Epoch 3/-2``; the
-    epoch bar of :class:`RichProgressBar` otherwise."""
+    epoch bar of :class:`RichProgressBar` otherwise. Outside a terminal (nohup, SLURM, a pipe), where
+    Rich would print only at the end, it logs a :func:`progress_line` every ``log_every_n`` percent of
+    the run's steps instead (and one per epoch on an epoch-limited run)."""
 
     description = "Steps"
+
+    def __init__(self, *args: Any, log_every_percent: float = 5.0, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.log_every_percent = log_every_percent
+        self._start: tuple[int, float] | None = None  # (global step, time) of this process's first step
+        self._logged_step = -1
+
+    @staticmethod
+    def in_terminal() -> bool:
+        return sys.stdout.isatty()
+
+    def _log_progress(self, trainer: L.Trainer, pl_module: L.LightningModule, every: int) -> None:
+        step = trainer.global_step
+        if self._start is None:
+            self._start = (step, time.perf_counter())
+        if self.in_terminal() or step == self._logged_step or (every > 0 and step % every):
+            return
+        self._logged_step = step
+        done = step - self._start[0]
+        per_step = (time.perf_counter() - self._start[1]) / done if done else None
+        line = progress_line(step, trainer.max_steps if step_limited(trainer) else -1, per_step,
+                             self.get_metrics(trainer, pl_module))
+        log.info(line if step_limited(trainer) else f"epoch {trainer.current_epoch}, {line}")
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        super().on_train_epoch_end(trainer, pl_module)
+        if not step_limited(trainer):
+            self._log_progress(trainer, pl_module, every=0)
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if not step_limited(trainer):
@@ -36,6 +86,7 @@ class StepProgressBar(RichProgressBar):
         self._show_steps(trainer)
         self._update_metrics(trainer, pl_module)
         self.refresh()
+        self._log_progress(trainer, pl_module, every=max(1, round(trainer.max_steps * self.log_every_percent / 100)))
 
     def _show_steps(self, trainer: L.Trainer) -> None:
         """One bar for the whole run: created once with total ``max_steps``, set to ``global_step``."""

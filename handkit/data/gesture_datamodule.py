@@ -4,7 +4,7 @@ A hand is an item when its gesture is in the class set (``data.classes``,
 :data:`handkit.hand.gestures.CLASS_SETS`): per-hand labels (the ``instances.gesture`` column, with
 the hand's box), else the image-level ``samples.gesture`` with the sample's only box, or the whole
 image when the sample has no box (pre-cropped sets such as fingerspelling5). Labels outside the
-class set are left out and counted. The crop is :func:`handkit.capture.gesture_crop.gesture_crop`,
+class set are left out and counted. The crop is :func:`handkit.data.gesture_crop.gesture_crop`,
 the same step inference runs.
 
 Splits: the dataset's ``split`` column, or by subject (``subject_split``: the samples'
@@ -24,10 +24,10 @@ import cv2
 import numpy as np
 from torch.utils.data import Dataset
 
-from handkit.capture.gesture_crop import depth_input, gesture_crop
 from handkit.checks import check_number
 from handkit.data.datamodule import SplitDataModule, load_rgb
 from handkit.data.depth import load_depth_mm
+from handkit.data.gesture_crop import depth_input, gesture_crop
 from handkit.data.schema import HandDataset, column_array
 from handkit.data.seeding import AugmentRNG
 from handkit.data.transforms import AugmentConfig, build_photometric_pipeline, to_tensor_image
@@ -71,7 +71,7 @@ class GestureDataset(Dataset):
 
     Item keys: ``rgb`` (3, S, S) float32 ImageNet-normalised, background (outside the depth gate)
     black; ``depth`` (1, S, S) float32, the hand's depth relative to its median over half the gate
-    (:func:`handkit.capture.gesture_crop.depth_input`), 0 off the hand; ``has_depth`` bool;
+    (:func:`handkit.data.gesture_crop.depth_input`), 0 off the hand; ``has_depth`` bool;
     ``label`` int64 index into the class set; ``subject`` str (the sample's sequence, "" if none).
 
     Training augmentation (``augment``): the box is scaled by U(1 ± scale) and shifted by

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from handkit import alignment
-from handkit.skeleton import NUM_HAND_JOINTS, REFERENCE_BONES, WRIST
+from handkit.skeleton import MIDDLE_MCP, NUM_HAND_JOINTS, REFERENCE_BONES, ROOT_JOINTS, WRIST
 
 ALIGN_MODES = ("none", "root_scale", "root_ratio", "procrustes", "centroid_scale")
 
@@ -182,3 +183,28 @@ def pose3d_metrics(
         },
     )
     return out
+
+
+def score_pose3d(pred_norm: np.ndarray, gt_mm: np.ndarray, vis: np.ndarray, protocol: dict[str, Any]) -> dict:
+    """Score normalised predictions (N, 21, 3) against GT mm by an evaluation protocol.
+
+    protocol keys: ``alignment`` (:func:`handkit.metrics.pose3d.align_prediction`), ``root_joint``,
+    ``scale_bone`` (the training normalisation), ``palm_root`` (RHD reference: joint 0 of GT and
+    prediction replaced by the wrist / middle-MCP midpoint after alignment), ``keypoints`` (indices
+    scored, null = all 21), ``curve_mm`` and ``auc_mm`` (EvalUtil grids), ``min_valid_points``.
+    """
+    vis = vis & np.isfinite(gt_mm).all(-1)
+    gt = np.nan_to_num(gt_mm)
+    aligned = align_prediction(
+        pred_norm, gt, mode=protocol["alignment"], root=ROOT_JOINTS[protocol["root_joint"]],
+        scale_bone=REFERENCE_BONES[protocol["scale_bone"]], vis=vis,
+    )
+    if protocol.get("palm_root"):
+        both = vis[:, 0] & vis[:, MIDDLE_MCP]
+        for a in (aligned, gt):
+            a[:, 0] = np.where(both[:, None], 0.5 * (a[:, 0] + a[:, MIDDLE_MCP]), a[:, 0])
+        vis = vis.copy()
+        vis[:, 0] &= both
+    kps = list(protocol.get("keypoints") or range(gt.shape[1]))
+    grids = {k: protocol[k] for k in ("curve_mm", "auc_mm", "min_valid_points") if protocol.get(k) is not None}
+    return pose3d_metrics(aligned[:, kps], gt[:, kps], vis[:, kps], align="none", **grids)

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from handkit.outputs import OutputError, atomic_output_file
+from handkit.plots import REPORT_TOOL
 from handkit.reports.paper_numbers import (
     DETECTOR_EXPERIMENTS,
     DETECTOR_ROWS,
@@ -28,7 +29,6 @@ from handkit.reports.paper_numbers import (
     FUSION_LABELS,
     OXFORD_AP,
 )
-from handkit.reports.plots import REPORT_TOOL
 from handkit.reports.seeds import SEEDS_COL, Stat, group_labels, group_runs, seeds_label, spread_columns, stat
 from handkit.reports.tables import (
     common_protocol,

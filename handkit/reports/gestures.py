@@ -30,6 +30,7 @@ from typing import Any
 import pandas as pd
 import yaml
 
+from handkit.plots import plot_confusion
 from handkit.reports.formats import format_number
 from handkit.reports.paper_numbers import (
     GESTURE_PAPER_SETUP,
@@ -38,7 +39,6 @@ from handkit.reports.paper_numbers import (
     GESTURE_TABLE_B6,
     TELEOP_GESTURES_B8,
 )
-from handkit.reports.plots import plot_confusion
 from handkit.reports.seeds import (
     RULE,
     SEEDS_COL,

@@ -24,13 +24,13 @@ import pandas as pd
 
 from handkit.metrics.record import METRICS_FILE, read_metrics
 from handkit.outputs import atomic_output_file
+from handkit.plots import REPORT_TOOL, plot_pck_curves
 from handkit.reports.formats import format_cell
 from handkit.reports.paper_numbers import (
     POSE3D_ABLATION_FIG9,
     POSE3D_ABLATION_FIG9_METRIC,
     POSE3D_ABLATION_LABELS,
 )
-from handkit.reports.plots import REPORT_TOOL, plot_pck_curves
 from handkit.reports.seeds import (
     ORDER_RULE,
     Stat,

@@ -23,19 +23,15 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
 from handkit.reports.formats import format_cell
 from handkit.reports.paper_numbers import TELEOP_MEASURES, TELEOP_TABLE_B8, TELEOP_TASK_LIMITS_S
-from handkit.reports.plots import save_figure
 from handkit.reports.seeds import RULE, SEEDS_COL, Stat, group_runs, run_seed, seeds_label, versus_baseline
 from handkit.reports.tables import collect_runs, run_where, skipped_note, warn_skipped, write_table
-from handkit.teleop.simlog import LOG_FILE, SimLog, as_sim_log
+from handkit.teleop.simlog import LOG_FILE, SimLog
+from handkit.teleop.snapshots import trajectory_plot
 
 #: Mapping gains shown in the table's ``gains`` column (SPEC §6: k_p, k_o, k_g), when present.
 GAIN_KEYS = ("kp", "ko", "kg")
@@ -573,46 +569,3 @@ def teleop_table(
 ) -> list[Path]:
     """:func:`teleop_b8` over the teleop runs found under ``run_dirs`` (run or sweep folders)."""
     return teleop_b8(collect_runs(run_dirs), Path(out_dir), mix_benchmarks=mix_benchmarks, force=force)
-
-
-def trajectory_plot(
-    log: SimLog | Mapping[str, np.ndarray], out_png: str | os.PathLike, title: str = "", force: bool = False
-) -> Path:
-    """Paper B Fig. 9 style: commanded (target) vs achieved (TCP) EE position per axis over time,
-    and the 3D path (equal axis scales), one row per arm; positions in mm in the robot base frame.
-    ``log`` a :class:`SimLog` or its file arrays. Saved through the output guard
-    (:func:`handkit.reports.plots.save_figure`)."""
-    log = as_sim_log(log)
-    arms, t = list(log.arms), log.t
-    fig = plt.figure(figsize=(14.0, 3.2 * len(arms)), dpi=110)
-    for r, arm in enumerate(arms):
-        cmd = log.arms[arm].pos_target * 1000.0
-        ach = log.arms[arm].pos_actual * 1000.0
-        for k, axis in enumerate("xyz"):
-            ax = fig.add_subplot(len(arms), 4, 4 * r + k + 1)
-            ax.plot(t, cmd[:, k], "--", color="tab:blue", linewidth=1.2, label="commanded")
-            ax.plot(t, ach[:, k], "-", color="tab:red", linewidth=1.0, label="achieved")
-            ax.set_xlabel("time (s)")
-            ax.set_ylabel(f"{arm} {axis} (mm)")
-            ax.grid(alpha=0.3)
-            if k == 0:
-                ax.legend(fontsize=7, loc="best")
-        ax = fig.add_subplot(len(arms), 4, 4 * r + 4, projection="3d")
-        ax.plot(*cmd.T, "--", color="tab:blue", linewidth=1.2)
-        ax.plot(*ach.T, "-", color="tab:red", linewidth=1.0)
-        both = np.concatenate([cmd, ach])
-        mid, half = (both.max(0) + both.min(0)) / 2, max(np.ptp(both, axis=0).max() / 2, 1.0)
-        ax.set(
-            xlim=(mid[0] - half, mid[0] + half),
-            ylim=(mid[1] - half, mid[1] + half),
-            zlim=(mid[2] - half, mid[2] + half),
-        )
-        ax.set_xlabel("x (mm)", fontsize=7)
-        ax.set_ylabel("y (mm)", fontsize=7)
-        ax.set_zlabel("z (mm)", fontsize=7)
-        ax.tick_params(labelsize=6)
-        ax.set_title(f"{arm} arm path", fontsize=8)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    return save_figure(fig, Path(out_png), force=force)

@@ -97,7 +97,7 @@ class GestureTask(HandTask):
     def on_test_epoch_end(self) -> None:
         super().on_test_epoch_end()
         if "test" in self.curves and self.trainer.is_global_zero:
-            from handkit.reports.plots import plot_confusion
+            from handkit.plots import plot_confusion
 
             plot_confusion(np.array(self.curves["test"]["confusion"]), self.class_labels,
                            Path(self.trainer.default_root_dir) / "confusion_test.png",

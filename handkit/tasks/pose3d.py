@@ -13,36 +13,9 @@ from handkit.codecs.heatmap import decode_heatmap_peaks, encode_heatmaps
 from handkit.data.transforms import invert_affine
 from handkit.losses import pose3d_total_loss
 from handkit.metrics.pose2d import pose2d_metrics
-from handkit.metrics.pose3d import align_prediction, pose3d_metrics
-from handkit.skeleton import MIDDLE_MCP, REFERENCE_BONES, ROOT_JOINTS
+from handkit.metrics.pose3d import score_pose3d
 from handkit.tasks.base import HandTask
 from handkit.tasks.gather import SampleStore
-
-
-def score_pose3d(pred_norm: np.ndarray, gt_mm: np.ndarray, vis: np.ndarray, protocol: dict[str, Any]) -> dict:
-    """Score normalised predictions (N, 21, 3) against GT mm by an evaluation protocol.
-
-    protocol keys: ``alignment`` (:func:`handkit.metrics.pose3d.align_prediction`), ``root_joint``,
-    ``scale_bone`` (the training normalisation), ``palm_root`` (RHD reference: joint 0 of GT and
-    prediction replaced by the wrist / middle-MCP midpoint after alignment), ``keypoints`` (indices
-    scored, null = all 21), ``curve_mm`` and ``auc_mm`` (EvalUtil grids), ``min_valid_points``.
-    """
-    vis = vis & np.isfinite(gt_mm).all(-1)
-    gt = np.nan_to_num(gt_mm)
-    aligned = align_prediction(
-        pred_norm, gt, mode=protocol["alignment"], root=ROOT_JOINTS[protocol["root_joint"]],
-        scale_bone=REFERENCE_BONES[protocol["scale_bone"]], vis=vis,
-    )
-    if protocol.get("palm_root"):
-        both = vis[:, 0] & vis[:, MIDDLE_MCP]
-        for a in (aligned, gt):
-            a[:, 0] = np.where(both[:, None], 0.5 * (a[:, 0] + a[:, MIDDLE_MCP]), a[:, 0])
-        vis = vis.copy()
-        vis[:, 0] &= both
-    kps = list(protocol.get("keypoints") or range(gt.shape[1]))
-    grids = {k: protocol[k] for k in ("curve_mm", "auc_mm", "min_valid_points") if protocol.get(k) is not None}
-    return pose3d_metrics(aligned[:, kps], gt[:, kps], vis[:, kps], align="none", **grids)
-
 
 #: 2D metric settings of the task's ``metric`` block and their defaults (runs saved before they existed)
 POSE2D_DEFAULTS = {"pck2d_thr": 0.2, "auc2d_norm_px": 30.0, "auc2d_thresholds": 20}
@@ -75,7 +48,7 @@ class Pose3DTask(HandTask):
     ``heatmap_stride`` gives the heatmap grid). codec: ``sigma``, the heatmap Gaussian in heatmap
     px. loss: keyword arguments of :func:`handkit.losses.pose3d_total_loss` (lambdas,
     use_bone_loss). optimizer: see :class:`HandTask`. metric: the evaluation protocol, see
-    :func:`score_pose3d` (``root_joint`` / ``scale_bone`` must match the DataModule's target
+    :func:`~handkit.metrics.pose3d.score_pose3d` (``root_joint`` / ``scale_bone`` must match the DataModule's target
     normalisation) and, for the 2D joints, :func:`score_pose2d`.
 
     Evaluation logs, per stage, the 3D metrics of :func:`score_pose3d` (and of the training mean

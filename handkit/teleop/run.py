@@ -18,7 +18,6 @@ from omegaconf import DictConfig, OmegaConf
 
 from handkit.metrics.record import write_metrics
 from handkit.outputs import claim_run_dir
-from handkit.reports.teleop import trajectory_plot
 from handkit.teleop.mapping import MappingConfig
 from handkit.teleop.pilots import gesture_schedule
 from handkit.teleop.robot.inspire import hand_joint_targets
@@ -27,7 +26,7 @@ from handkit.teleop.scenarios import TASKS, ideal_path
 from handkit.teleop.scoring import finger_mapping_scores, gesture_scores, score_run
 from handkit.teleop.session import build_session
 from handkit.teleop.simlog import LOG_FILE
-from handkit.teleop.snapshots import render_snapshots
+from handkit.teleop.snapshots import render_snapshots, trajectory_plot
 from handkit.teleop.streams import pilot_stream, reference_kp
 
 log = logging.getLogger(__name__)

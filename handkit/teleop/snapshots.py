@@ -1,18 +1,25 @@
-"""PNG snapshots of a simulated teleop run, replayed from its log (headless: ``MUJOCO_GL=egl`` or
-``osmesa`` must be set before the first mujoco import)."""
+"""Pictures of a simulated teleop run, from its log: PNG snapshots of the robot (headless:
+``MUJOCO_GL=egl`` or ``osmesa`` must be set before the first mujoco import, as
+:mod:`handkit.teleop` does) and the commanded-vs-achieved trajectory plot."""
 
 from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 import cv2
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
 import mujoco
 import numpy as np
 
+from handkit.plots import save_figure
 from handkit.teleop.robot import RobotModel
-from handkit.teleop.simlog import SimLog
+from handkit.teleop.simlog import SimLog, as_sim_log
 
 log = logging.getLogger(__name__)
 
@@ -53,3 +60,46 @@ def render_snapshots(robot: RobotModel, sim_log: SimLog, out_dir: Path, count: i
     finally:
         renderer.close()
     return paths
+
+
+def trajectory_plot(
+    log: SimLog | Mapping[str, np.ndarray], out_png: str | os.PathLike, title: str = "", force: bool = False
+) -> Path:
+    """Paper B Fig. 9 style: commanded (target) vs achieved (TCP) EE position per axis over time,
+    and the 3D path (equal axis scales), one row per arm; positions in mm in the robot base frame.
+    ``log`` a :class:`SimLog` or its file arrays. Saved through the output guard
+    (:func:`handkit.plots.save_figure`, as written by ``handkit-teleop``)."""
+    log = as_sim_log(log)
+    arms, t = list(log.arms), log.t
+    fig = plt.figure(figsize=(14.0, 3.2 * len(arms)), dpi=110)
+    for r, arm in enumerate(arms):
+        cmd = log.arms[arm].pos_target * 1000.0
+        ach = log.arms[arm].pos_actual * 1000.0
+        for k, axis in enumerate("xyz"):
+            ax = fig.add_subplot(len(arms), 4, 4 * r + k + 1)
+            ax.plot(t, cmd[:, k], "--", color="tab:blue", linewidth=1.2, label="commanded")
+            ax.plot(t, ach[:, k], "-", color="tab:red", linewidth=1.0, label="achieved")
+            ax.set_xlabel("time (s)")
+            ax.set_ylabel(f"{arm} {axis} (mm)")
+            ax.grid(alpha=0.3)
+            if k == 0:
+                ax.legend(fontsize=7, loc="best")
+        ax = fig.add_subplot(len(arms), 4, 4 * r + 4, projection="3d")
+        ax.plot(*cmd.T, "--", color="tab:blue", linewidth=1.2)
+        ax.plot(*ach.T, "-", color="tab:red", linewidth=1.0)
+        both = np.concatenate([cmd, ach])
+        mid, half = (both.max(0) + both.min(0)) / 2, max(np.ptp(both, axis=0).max() / 2, 1.0)
+        ax.set(
+            xlim=(mid[0] - half, mid[0] + half),
+            ylim=(mid[1] - half, mid[1] + half),
+            zlim=(mid[2] - half, mid[2] + half),
+        )
+        ax.set_xlabel("x (mm)", fontsize=7)
+        ax.set_ylabel("y (mm)", fontsize=7)
+        ax.set_zlabel("z (mm)", fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.set_title(f"{arm} arm path", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, Path(out_png), force=force)

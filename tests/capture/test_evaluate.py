@@ -134,7 +134,7 @@ def test_perfect_mm_predictions_score_zero_and_misses_are_counted(tiny):
 
 def test_root_scale_needs_the_normalised_pose_not_raw_mm():
     """Why the backend's mm are normalised first: root_scale multiplies by the GT bone length."""
-    from handkit.tasks.pose3d import score_pose3d
+    from handkit.metrics.pose3d import score_pose3d
 
     rng = np.random.default_rng(0)
     gt = rng.normal(0, 40, (4, NUM_HAND_JOINTS, 3)) + [0, 0, 500]

@@ -46,7 +46,8 @@ def test_bad_record_named_and_skip_writes_the_rest(tmp_path):
     assert data_main(["convert", "freihand", "--src", str(src), "--out", str(tmp_path / "out"), "--on-error", "skip"]) == 0
     ds = read_dataset(tmp_path / "out")
     assert ds.samples.num_rows == 3 and ds.manifest["skipped"] == 1
-    rows = list(csv.DictReader(open(tmp_path / "out" / "errors.csv")))
+    with open(tmp_path / "out" / "errors.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
     assert [(r["record"], r["field"]) for r in rows] == [("00000002 (gs)", "xyz")]
     assert rows[0]["file"].endswith("training_xyz.json")
 

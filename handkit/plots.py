@@ -1,4 +1,5 @@
-"""Figures for the reports (matplotlib, Agg backend: works headless)."""
+"""Figures saved through the output guard (matplotlib, Agg backend: works headless): PCK curves and
+confusion matrices for the reports and the training runs."""
 
 from __future__ import annotations
 
