@@ -127,12 +127,12 @@ def test_known_library_warnings_are_hidden_unless_asked_for(caplog):
 def test_a_failed_eval_leaves_no_run_folder_and_never_removes_a_users_files(tmp_path):
     run = tmp_path / "eval_run"
     argv = ["handkit-eval", f"ckpt_path={tmp_path / 'missing.ckpt'}", f"hydra.run.dir={run}"]
-    assert run_app(eval_app.main, argv) == 1
+    assert run_app(eval_app.main, argv) == 2  # a usage error: one line, exit code 2
     assert not run.exists()
     mine = tmp_path / "my_folder"
     mine.mkdir()
     (mine / "notes.txt").write_text("mine")
-    assert run_app(eval_app.main, [*argv[:2], f"hydra.run.dir={mine}"]) == 1
+    assert run_app(eval_app.main, [*argv[:2], f"hydra.run.dir={mine}"]) == 2
     assert (mine / "notes.txt").read_text() == "mine"
 
 
@@ -244,3 +244,19 @@ def test_progress_line_reads_as_a_person_expects():
     assert progress_line(300, 3000, 2.1, {"train/loss": 2.3125, "lr": 1e-3}) == (
         "step 300/3000 (10%), train/loss 2.312, 2.10 s/step, about 1:34:30 left")
     assert progress_line(0, -1, None, {}) == "step 0"
+
+
+def test_a_run_that_cannot_start_says_why_in_one_line_before_any_work(tmp_path, capsys):
+    from handkit.cli import train as train_app
+
+    def error_of(*overrides):
+        assert run_app(train_app.main, ["handkit-train", *overrides, f"hydra.run.dir={tmp_path / 'run'}"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: ")
+        return err[0]
+
+    assert "did you mean trainer.max_steps" in error_of("trainer.max_step=10")
+    assert "the config has no setting 'taks'; did you mean task?" in error_of("taks.optimizer.lr=1")
+    assert "data.root=" in error_of("data=pose3d_folder", f"data.root={tmp_path / 'absent'}")
+    assert "init_from=" in error_of("preset=cpu", f"init_from={tmp_path / 'none.ckpt'}")
+    assert not (tmp_path / "run" / "config.yaml").exists()  # nothing was built or written

@@ -39,7 +39,7 @@ from typing import Any
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from handkit.cli.app import hydra_app, launched_rank
+from handkit.cli.app import UsageError, hydra_app, launched_rank
 from handkit.config import CONF_DIR, build, register_resolvers
 from handkit.metrics.record import split_stage_metrics, write_metrics
 from handkit.outputs import claim_run_dir, discard_unused_run_dir, exit_cleanly_on_sigterm
@@ -116,11 +116,11 @@ def evaluate(cfg: DictConfig) -> dict:
     if cfg.get("backend") is not None:
         return evaluate_backend_run(cfg)
     if OmegaConf.is_missing(cfg, "ckpt_path") or cfg.get("ckpt_path") is None:
-        raise ValueError("handkit-eval needs ckpt_path=<runs/.../checkpoints/last.ckpt> (a training checkpoint), "
+        raise UsageError("handkit-eval needs ckpt_path=<runs/.../checkpoints/last.ckpt> (a training checkpoint), "
                          "or backend=mediapipe|handkit data=... to score a capture backend")
     ckpt = Path(cfg.ckpt_path)
     if not ckpt.is_file():
-        raise FileNotFoundError(f"{ckpt}: checkpoint not found")
+        raise UsageError(f"ckpt_path={ckpt}: checkpoint not found")
     execution = inference_path(cfg.inference.precision, cfg.inference.channels_last, "inference")
     if launched_rank() == 0:  # other DDP processes (trainer=ddp_cpu ...) leave the folder to rank 0
         log.info("run folder: %s", claim_run_dir(cfg.paths.output_dir, "handkit-eval"))

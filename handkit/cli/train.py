@@ -19,7 +19,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from handkit.cli.app import hydra_app, launched_rank
+from handkit.cli.app import hydra_app, launched_rank, preflight_train
 from handkit.config import build, register_resolvers
 from handkit.metrics.record import split_stage_metrics, write_metrics
 from handkit.outputs import claim_run_dir, exit_cleanly_on_sigterm
@@ -68,6 +68,7 @@ def optimized_metric(cfg: DictConfig, record: dict) -> float | None:
 
 def train(cfg: DictConfig) -> dict:
     """Fit, validate (and test) the best checkpoint, write the metrics record into ``paths.output_dir``."""
+    preflight_train(cfg)  # a missing dataset, checkpoint or logger package: one line, before any work
     from handkit.checkpoints import init_from_checkpoint  # torch and Lightning: only when a run starts
     from handkit.cli.common import build_trainer, filter_known_warnings, run_record, setup_run
 

@@ -21,6 +21,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from handkit.alignment import normalize_root_relative
 from handkit.checks import check_number
+from handkit.data.roots import check_dataset_root
 from handkit.data.schema import HandDataset, column_array, read_dataset
 from handkit.data.seeding import AugmentRNG
 from handkit.data.transforms import (
@@ -52,16 +53,8 @@ def ensure_dataset(root: str | Path, synth: dict[str, Any] | None) -> Path:
     """Return ``root`` if it holds a dataset. Else, with ``synth`` (a synthetic data config), generate
     one there when the folder is absent or empty; anything else is an error naming the path."""
     root = Path(root)
-    if (root / "manifest.json").is_file():
+    if not check_dataset_root(root, synth):
         return root
-    if not synth:
-        what = "the folder exists but" if root.exists() else "no such folder, so it"
-        raise FileNotFoundError(f"data.root={root}: not a handkit dataset ({what} holds no manifest.json); point "
-                                "data.root at a dataset folder (handkit-data convert / synth write one)")
-    if root.exists() and (not root.is_dir() or any(root.iterdir())):
-        raise FileExistsError(f"data.root={root}: exists but is not a handkit dataset (no manifest.json); synthetic "
-                              "data is generated only into an absent or empty folder, so nothing was written; "
-                              "move it away or set data.root elsewhere")
     from handkit.data.synth import generate_dataset
 
     log.warning("data.root=%s does not exist yet: generating %s synthetic %s there (data.synth: %s)",
