@@ -149,7 +149,8 @@ def test_detector_boxes_replace_the_masks_and_unsided_or_spurious_hands_are_coun
 
 
 def test_closed_loop_run_is_scored_and_flagged_untrained(tmp_path):
-    cfg = compose_config("teleop", ["pilot=closed_loop", "robot=ur5_inspire", "scenario.duration_s=1.7"], tmp_path)
+    cfg = compose_config("teleop", ["pilot=closed_loop", "pilot.ckpt_path=null", "robot=ur5_inspire",
+                                    "scenario.duration_s=1.7"], tmp_path)
     record = teleop(cfg)
     m = record["metrics"]
     assert record["perception"] == "untrained" and record["perception_network"] == "untrained"
@@ -240,3 +241,11 @@ def test_a_real_lightning_checkpoint_loads_with_weights_only(tmp_path):
     x = torch.randn(2, 3, 32, 32)
     with torch.no_grad():
         torch.testing.assert_close(est.network(x)["kp3d_norm"], net.eval()(x)["kp3d_norm"], rtol=1e-4, atol=1e-5)
+
+
+def test_the_closed_loop_perceives_with_the_shipped_pose_model_by_default(tmp_path):
+    record = teleop(compose_config("teleop", ["pilot=closed_loop", "robot=ur5_inspire", "scenario.duration_s=1.7"],
+                                   tmp_path))
+    assert record["perception"] == "trained" and record["perception_network"].endswith("hand_pose3d.onnx")
+    m = record["metrics"]
+    assert m["perception/hands_missed"] == 0 and m["perception/hands_estimated"] == 52
