@@ -16,12 +16,12 @@ def _backend(args: argparse.Namespace):
         if args.detector or args.pose or args.classifier:
             raise ValueError("--detector / --pose / --classifier need --backend handkit (or mediapipe for --classifier)")
         return None, None
-    if args.backend == "handkit":
-        if not args.detector:
-            raise ValueError("--backend handkit needs --detector (a detection checkpoint or ONNX file; --pose adds "
-                             "keypoints)")
-        backend = create_backend("handkit", detector=args.detector, pose=args.pose, classifier=args.classifier)
-        return backend, f"handkit:{Path(args.detector).name}"
+    if args.backend == "handkit":  # the models that ship with handkit where no file is given
+        from handkit.pretrained import default_path
+
+        detector, pose = args.detector or default_path("detector"), args.pose or default_path("pose")
+        backend = create_backend("handkit", detector=detector, pose=pose, classifier=args.classifier)
+        return backend, f"handkit:{Path(detector).name}"
     backend = create_backend("mediapipe", classifier=args.classifier, static_image_mode=True)
     return backend, "mediapipe"
 
@@ -62,9 +62,10 @@ def add_build_commands(sub: argparse._SubParsersAction) -> None:
                        "paper_b33, fingerspelling24, table2, synth_presets)")
         p.add_argument("--backend", choices=("handkit", "mediapipe"), default=None,
                        help="propose hands with this capture backend (default: none, frames only)")
-        p.add_argument("--detector", help="handkit backend: detection checkpoint or ONNX file")
-        p.add_argument("--pose", help="handkit backend: 3DHandPoseNet checkpoint (optional: without it the "
-                                                 "proposals are boxes, sides and scores)")
+        p.add_argument("--detector", help="handkit backend: detection checkpoint or ONNX file (default: the "
+                       "detector that ships with handkit, handkit/pretrained/)")
+        p.add_argument("--pose", help="handkit backend: 3DHandPoseNet checkpoint or ONNX file (default: the shipped "
+                       "pose model)")
         p.add_argument("--classifier", help="HandClasNet checkpoint or ONNX file (gesture proposals)")
         p.add_argument("--body-pose", choices=("mediapipe",), default=None,
                        help="estimate each frame's upper body (MediaPipe Pose) into the bodies table; proposed "

@@ -127,3 +127,14 @@ def test_build_cli_frames_only_and_with_mediapipe_proposals(sessions, tmp_path):
     assert validate_dataset(out) == []
     inst = read_dataset(out).instances.to_pylist()
     assert all(r["proposal_source"] == "mediapipe" and r["review_state"] == "proposed" for r in inst)
+
+
+def test_build_with_the_handkit_backend_and_no_model_named_uses_the_shipped_models(sessions, tmp_path):
+    from data_tools.cli import main
+
+    out = tmp_path / "shipped"
+    assert main(["build-3mhand", str(sessions[0]), "--out", str(out), "--classes", "synth_presets",
+                 "--backend", "handkit"]) == 0
+    assert validate_dataset(out) == []
+    inst = read_dataset(out).instances.to_pylist()
+    assert inst and {r["proposal_source"] for r in inst} == {"handkit:hand_detector.onnx"}
