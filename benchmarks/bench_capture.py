@@ -211,9 +211,9 @@ def pose_onnx(net: nn.Module, size: int, folder: Path) -> tuple[Path, list[str]]
     images = torch.randn(HANDS, 3, size, size, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         ref = net.eval()(images)
-    got = OnnxPoseNetwork(path, ort_options(1))(images)
-    diffs = [float((got["heatmaps"][-1] - ref["heatmaps"][-1]).abs().max()),
-             float((got["kp3d_norm"] - ref["kp3d_norm"]).abs().max())]
+    got = OnnxPoseNetwork(path, ort_options(1))(images.numpy())
+    diffs = [float(np.abs(got["heatmaps"] - ref["heatmaps"][-1].numpy()).max()),
+             float(np.abs(got["kp3d_norm"] - ref["kp3d_norm"].numpy()).max())]
     notes.append(f"ONNX Runtime vs torch fp32 on random crops: max |diff| heatmaps {diffs[0]:.1e}, "
                  f"normalised joints {diffs[1]:.1e}")
     return path, notes

@@ -17,16 +17,18 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from typing import Any
-
-import torch
-from torch import nn
+from typing import TYPE_CHECKING, Any
 
 from handkit.config import cpu_has_native_bf16
 
+if TYPE_CHECKING:  # torch itself is imported by the methods that run a network, not by the settings
+    import torch
+    from torch import nn
+
 #: Precision settings a config may name; ``auto`` resolves to bf16 where the CPU has native bf16.
 PRECISIONS = ("fp32", "bf16", "auto")
-_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
+#: The resolved precisions -> their torch dtype names.
+_DTYPES = {"fp32": "float32", "bf16": "bfloat16"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,10 +44,14 @@ class InferencePath:
 
     @property
     def dtype(self) -> torch.dtype:
-        return _DTYPES[self.precision]
+        import torch
+
+        return getattr(torch, _DTYPES[self.precision])
 
     @property
     def memory_format(self) -> torch.memory_format:
+        import torch
+
         return torch.channels_last if self.channels_last else torch.contiguous_format
 
     def prepare(self, net: nn.Module) -> nn.Module:
@@ -65,6 +71,8 @@ class InferencePath:
     @staticmethod
     def outputs(out: Any) -> Any:
         """bf16 / fp16 tensors in ``out`` as float32, all floating ones contiguous, the rest unchanged."""
+        import torch
+
         return map_floating_tensors(out, lambda t: (t.float() if t.dtype in (torch.bfloat16, torch.float16) else t).contiguous())
 
     def run(self, net: nn.Module, x: Any) -> Any:
@@ -82,6 +90,7 @@ class InferencePath:
 def _ordered_containers() -> tuple[type, ...]:
     """Module types whose children run one after another in registration order."""
     from timm.models._features import FeatureListNet
+    from torch import nn
 
     return (nn.Sequential, FeatureListNet)
 
@@ -97,6 +106,9 @@ def _attribute_pairs() -> dict[type, tuple[tuple[str, str], ...]]:
 
 def _fold_pair(conv: nn.Module, bn: nn.Module) -> nn.Module | None:
     """``conv`` with eval-mode ``bn`` folded into its weight and bias, or None when they do not fold."""
+    import torch
+    from torch import nn
+
     # exact types: subclasses may do more in forward (timm's BatchNormAct2d adds the activation)
     if not (type(conv) in (nn.Conv2d, nn.ConvTranspose2d) and type(bn) is nn.BatchNorm2d and not bn.training and bn.running_mean is not None
             and bn.num_features == conv.out_channels):
@@ -104,34 +116,39 @@ def _fold_pair(conv: nn.Module, bn: nn.Module) -> nn.Module | None:
     return torch.nn.utils.fusion.fuse_conv_bn_eval(conv, bn, transpose=isinstance(conv, nn.ConvTranspose2d))
 
 
-@torch.no_grad()
 def fold_batchnorm(net: nn.Module) -> int:
     """Fold every eval-mode BatchNorm2d that directly follows a Conv2d / ConvTranspose2d into it,
     in place: the conv gets ``w * g / sqrt(var + eps)`` and the matching bias, the BN becomes an
     Identity. Pairs are found in sequential containers (``nn.Sequential``, timm's feature nets)
     and in the timm DLA / ResNet blocks whose forward is conv -> bn. Returns the number folded."""
-    pairs, ordered = _attribute_pairs(), _ordered_containers()
-    folded = 0
-    for module in list(net.modules()):
-        if isinstance(module, ordered):
-            names = list(module._modules)
-            for a, b in itertools.pairwise(names):
-                fused = _fold_pair(module._modules[a], module._modules[b])
+    import torch
+    from torch import nn
+
+    with torch.no_grad():
+        pairs, ordered = _attribute_pairs(), _ordered_containers()
+        folded = 0
+        for module in list(net.modules()):
+            if isinstance(module, ordered):
+                names = list(module._modules)
+                for a, b in itertools.pairwise(names):
+                    fused = _fold_pair(module._modules[a], module._modules[b])
+                    if fused is not None:
+                        module._modules[a], module._modules[b] = fused, nn.Identity()
+                        folded += 1
+            for a, b in pairs.get(type(module), ()):
+                fused = _fold_pair(getattr(module, a, None), getattr(module, b, None))
                 if fused is not None:
-                    module._modules[a], module._modules[b] = fused, nn.Identity()
+                    setattr(module, a, fused)
+                    setattr(module, b, nn.Identity())
                     folded += 1
-        for a, b in pairs.get(type(module), ()):
-            fused = _fold_pair(getattr(module, a, None), getattr(module, b, None))
-            if fused is not None:
-                setattr(module, a, fused)
-                setattr(module, b, nn.Identity())
-                folded += 1
     return folded
 
 
 def map_floating_tensors(x: Any, cast) -> Any:
     """``cast`` applied to every floating tensor in ``x`` (a tensor, or nested dicts / lists /
     tuples of them); other values as they are."""
+    import torch
+
     if isinstance(x, torch.Tensor):
         return cast(x) if x.is_floating_point() else x
     if isinstance(x, dict):

@@ -4,15 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from handkit.codecs.heatmap import decode_heatmap_peaks, encode_heatmaps, to_heatmap_coords
-from handkit.data.transforms import (
-    AugmentConfig,
-    apply_pipeline,
-    build_pipeline,
-    crop_hand,
-    invert_affine,
-    warp_points,
-)
+from handkit.codecs.heatmap import decode_heatmap_peaks, encode_heatmaps
+from handkit.codecs.heatmap_grid import to_heatmap_coords
+from handkit.data.augment import AugmentConfig, apply_pipeline, build_pipeline
+from handkit.data.transforms import crop_hand, invert_affine, warp_points
 
 
 def test_gaussian_heatmap_peak_location_and_invalid_joints():

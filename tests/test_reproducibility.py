@@ -8,9 +8,9 @@ import torch
 from torch.utils.data import DataLoader
 
 from handkit.cli.train import train
+from handkit.data.augment import AugmentConfig
 from handkit.data.datamodule import Pose3DDataset
 from handkit.data.schema import read_dataset
-from handkit.data.transforms import AugmentConfig
 from tests.conftest import compose_config
 
 TINY = ["preset=cpu", "data.input_size=32", "data.batch_size=4", "model.channels=8", "model.part_channels=8",

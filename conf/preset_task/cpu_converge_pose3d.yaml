@@ -4,7 +4,7 @@
 # 16x16 heatmaps, 32-channel hourglasses), trained with heatmap targets it can learn and 12x the steps.
 #
 # Why preset=cpu's heatmaps stayed flat (peak ~0.04 after 800 steps, 2D joints ~0.37 of the box off):
-# 1. A bug, fixed in handkit/data/transforms.py: the training augmentation's zoom / shift used a
+# 1. A bug, fixed in handkit/data/augment.py: the training augmentation's zoom / shift used a
 #    reflecting border, for which albumentations 2.x returns each keypoint once per reflected tile
 #    (N x tiles rows); apply_pipeline reshaped those rows into 21 joints, so nearly every training
 #    crop's 2D joints (the heatmap targets) were other joints' reflected copies, mostly outside the

@@ -12,17 +12,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from torch import nn
 
 from handkit.capture.types import Frame
-from handkit.checkpoints import load_run_network
 from handkit.checks import check_number
 from handkit.data.gesture_crop import depth_input, enlarged_box, gesture_crop
 from handkit.data.transforms import to_tensor_image
 from handkit.hand.gestures import class_set
 from handkit.inference import InferencePath, inference_path
-from handkit.models.handclasnet import STREAM_CHANNELS, HandClasNet
 from handkit.onnx_metadata import GESTURE_DEPTH_INPUT, imagenet_input, onnx_session, read_metadata
 from handkit.pretrained import check_if_pretrained
 
@@ -60,7 +56,7 @@ class GestureClassifier:
     ONNX Runtime).
     """
 
-    network: nn.Module | Any
+    network: Any
     classes: tuple[str, ...]
     input_size: int
     margin_px: float
@@ -80,17 +76,18 @@ class GestureClassifier:
         crops = [gesture_crop(rgb, depth, box, self.input_size, self.margin_px, self.gate_mm) for box in boxes]
         size = self.input_size
         make = {"rgb": lambda c: to_tensor_image(c.rgb), "depth": lambda c: depth_input(c, self.gate_mm)}
-        return {s: np.stack([make[s](c) for c in crops]) if crops else np.zeros((0, STREAM_CHANNELS[s], size, size),
-                                                                                 np.float32)
-                for s in self.streams}
+        return {s: np.stack([make[s](c) for c in crops]) if crops
+                else np.zeros((0, len(STREAM_INPUTS[s].channels), size, size), np.float32) for s in self.streams}
 
     def log_prob(self, inputs: dict[str, np.ndarray]) -> np.ndarray:
         """:meth:`inputs` -> (N, C) float32 fused log-probabilities, the N crops in one forward."""
-        if isinstance(self.network, nn.Module):
-            with torch.no_grad():
-                out = self.inference.run(self.network, {s: torch.from_numpy(x) for s, x in inputs.items()})
-            return out["log_prob"].numpy()
-        return self.network.run(["log_prob"], inputs)[0]
+        if hasattr(self.network, "get_inputs"):  # an ONNX Runtime session
+            return self.network.run(["log_prob"], inputs)[0]
+        import torch
+
+        with torch.no_grad():
+            out = self.inference.run(self.network, {s: torch.from_numpy(x) for s, x in inputs.items()})
+        return out["log_prob"].numpy()
 
     def classify(self, rgb: np.ndarray, depth: np.ndarray | None, boxes: np.ndarray) -> np.ndarray:
         """Gesture probabilities of the hands ``boxes`` (N, 4) xyxy px in ``rgb`` (H, W, 3) uint8
@@ -147,6 +144,9 @@ def load_classifier(path: str | Path, precision: str = "fp32", channels_last: bo
     execution = inference_path("fp32" if precision == "auto" else precision, channels_last, what)
     if path.suffix == ".onnx":
         return _load_onnx(path, what, expect)
+    from handkit.checkpoints import load_run_network  # a training checkpoint: torch and the network code
+    from handkit.models.handclasnet import HandClasNet
+
     net, run = load_run_network(path, what)
     if not isinstance(net, HandClasNet):
         raise TypeError(f"{what}: {path}: the run's model is {type(net).__name__}, not a HandClasNet gesture classifier")

@@ -10,6 +10,10 @@ Crop step: a hand box -> the square crop :func:`handkit.data.transforms.crop_han
 training (``crop_enlarge`` of the run), left hands mirrored into right hands when the network was
 trained on ``canonical_side="right"``, ImageNet normalisation; :func:`crop_to_image` maps crop
 pixels back. Units: image / crop px (pixel centres at integers), mm.
+
+An exported ``.onnx`` network runs on ONNX Runtime with NumPy arrays end to end: torch, timm and
+Lightning are imported only for a training checkpoint (``.ckpt``), so a capture with the shipped
+models starts without them.
 """
 
 from __future__ import annotations
@@ -20,11 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
-from torch import nn
 
-from handkit.checkpoints import load_run_network
-from handkit.codecs.heatmap import from_heatmap_coords
+from handkit.codecs.heatmap_grid import from_heatmap_coords
 from handkit.data.fusion import RGBDFusion, fusion_from_settings
 from handkit.data.transforms import (
     crop_hand,
@@ -35,8 +36,6 @@ from handkit.data.transforms import (
     warp_rgbd,
 )
 from handkit.hand.kinematics import forward_kinematics
-from handkit.inference import InferencePath, inference_path
-from handkit.models import create_model
 from handkit.onnx_metadata import DETECTOR_CLASSES, imagenet_input, onnx_session, read_metadata
 from handkit.pretrained import check_if_pretrained
 from handkit.skeleton import REFERENCE_BONES, WRIST
@@ -125,6 +124,11 @@ def load_detector(path: str | Path, score_threshold: float = 0.3, top_k: int = 1
             return out["boxes"][0], out["scores"][0], sides[0]
 
         return Detector(meta.square_size(), score_threshold, str(path.resolve()), run_onnx, fusion)
+    import torch  # a training checkpoint: torch and the network code
+
+    from handkit.checkpoints import load_run_network
+    from handkit.inference import inference_path
+
     execution = inference_path(precision, channels_last, "detector")  # checked before loading
     net, run = load_run_network(path, "detector")
     fusion = fusion_from_settings(run.get("data"), f"detector: {path} (run config.yaml)")
@@ -161,13 +165,14 @@ def crop_to_image(uv: np.ndarray, affine: np.ndarray) -> np.ndarray:
 class PoseEstimator:
     """A 3DHandPoseNet with the crop / normalisation settings it was trained with.
 
-    ``network(images (B, 3, S, S)) -> {"heatmaps": [(B, 21, S/stride, S/stride), ...], "kp3d_norm": (B, 21, 3)}``
-    with joints root-relative and divided by the ``scale_bone`` length. ``trained`` is False for the
-    randomly initialised stand-in. ``inference``: the execution path the network was
-    :meth:`~handkit.inference.InferencePath.prepare`-d for (:func:`load_estimator` does it).
+    ``network(images (B, 3, S, S) float32 array) -> {"heatmaps": (B, 21, S/stride, S/stride),
+    "kp3d_norm": (B, 21, 3)}`` (NumPy arrays; the last stack's heatmaps) with joints root-relative
+    and divided by the ``scale_bone`` length: an :class:`OnnxPoseNetwork` or a
+    :class:`TorchPoseNetwork`. ``trained`` is False for the randomly initialised stand-in.
+    ``inference``: the network's execution path, as recorded beside a result.
     """
 
-    network: nn.Module
+    network: Any
     input_size: int
     heatmap_stride: int
     crop_enlarge: float
@@ -175,7 +180,7 @@ class PoseEstimator:
     canonical_side: str | None
     trained: bool
     source: str
-    inference: InferencePath = dataclasses.field(default_factory=InferencePath)
+    inference: str = "onnxruntime"
 
     def crops(self, rgb: np.ndarray, boxes: np.ndarray, sides: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The network's crops of the hands ``boxes`` (N, 4) image px of sides ``sides`` ->
@@ -194,19 +199,17 @@ class PoseEstimator:
         return (np.stack(crops) if crops else np.zeros((0, size, size, 3), np.uint8),
                 np.stack(affines) if affines else np.zeros((0, 2, 3)), np.array(mirrored, bool))
 
-    @torch.no_grad()
     def predict(self, crops: np.ndarray, batch: int = 64) -> tuple[np.ndarray, np.ndarray]:
         """Crops (N, S, S, 3) uint8 -> (normalised root-relative joints (N, 21, 3), heatmap-argmax
         joints (N, 21, 2) crop px), both as seen in the (possibly mirrored) crop."""
         joints, uv = [np.zeros((0, 21, 3))], [np.zeros((0, 21, 2))]
         for k in range(0, len(crops), batch):
-            x = torch.from_numpy(np.stack([to_tensor_image(c) for c in crops[k: k + batch]]))
-            out = self.inference.run(self.network, x)
-            heat = out["heatmaps"][-1]  # (B, 21, h, w) float32
-            flat = heat.flatten(2).argmax(-1)
-            xy = torch.stack([flat % heat.shape[-1], flat // heat.shape[-1]], -1).double().numpy()
+            out = self.network(np.stack([to_tensor_image(c) for c in crops[k: k + batch]]))
+            heat = np.asarray(out["heatmaps"])  # (B, 21, h, w)
+            flat = heat.reshape(*heat.shape[:2], -1).argmax(-1)  # the first maximum, as torch's argmax
+            xy = np.stack([flat % heat.shape[-1], flat // heat.shape[-1]], -1).astype(np.float64)
             uv.append(from_heatmap_coords(xy, self.heatmap_stride))
-            joints.append(out["kp3d_norm"].double().numpy())
+            joints.append(np.asarray(out["kp3d_norm"], np.float64))
         return np.concatenate(joints), np.concatenate(uv)
 
     def lift(self, norm: np.ndarray, uv: np.ndarray, affines: np.ndarray, mirrored: np.ndarray,
@@ -232,24 +235,47 @@ class PoseEstimator:
 
 def untrained_estimator(seed: int = 0, crop_enlarge: float = 1.2) -> PoseEstimator:
     """A randomly initialised CPU-preset 3DHandPoseNet (64² crops): a stand-in that makes the loop run."""
+    import torch
+
+    from handkit.inference import InferencePath
+    from handkit.models import create_model
+
     torch.manual_seed(seed)
     net = create_model("pose3dnet", **UNTRAINED_SIZES)
-    return PoseEstimator(net.eval(), UNTRAINED_SIZES["input_size"], net.heatmap_stride, crop_enlarge,
-                         "middle_mcp_pip", "right", trained=False, source="untrained")
+    return PoseEstimator(TorchPoseNetwork(net.eval(), InferencePath()), UNTRAINED_SIZES["input_size"],
+                         net.heatmap_stride, crop_enlarge, "middle_mcp_pip", "right", trained=False,
+                         source="untrained", inference=str(InferencePath()))
+
+
+class TorchPoseNetwork:
+    """A torch 3DHandPoseNet on its execution path (:class:`~handkit.inference.InferencePath`,
+    already :meth:`~handkit.inference.InferencePath.prepare`-d), called as :class:`OnnxPoseNetwork` is:
+    NumPy arrays in and out, the last stack's heatmaps. ``module``: the ``nn.Module`` itself."""
+
+    def __init__(self, module, execution):
+        self.module, self.execution = module, execution
+
+    def __call__(self, images: np.ndarray) -> dict[str, np.ndarray]:
+        import torch
+
+        with torch.no_grad():
+            out = self.execution.run(self.module, torch.from_numpy(np.ascontiguousarray(images)))
+        return {"heatmaps": out["heatmaps"][-1].numpy(), "kp3d_norm": out["kp3d_norm"].numpy()}
 
 
 class OnnxPoseNetwork:
-    """An ONNX Runtime session of a ``handkit-export`` 3DHandPoseNet graph, called like the torch
-    network: ``(images (B, 3, S, S) float32 tensor)`` -> ``{"heatmaps": [(B, 21, S/4, S/4)],
-    "kp3d_norm": (B, 21, 3)}``. ``options``: ONNX Runtime session options (default: its own)."""
+    """An ONNX Runtime session of a ``handkit-export`` 3DHandPoseNet graph: ``(images (B, 3, S, S)
+    float32 array)`` -> ``{"heatmaps": (B, 21, S/4, S/4), "kp3d_norm": (B, 21, 3)}``. ``options``:
+    ONNX Runtime session options (default: its own)."""
 
     def __init__(self, path: Path, options=None):
         self.session = onnx_session(path, "pose graph", options)
         self.input = self.session.get_inputs()[0].name
 
-    def __call__(self, images: torch.Tensor) -> dict:
-        kp3d, heat = self.session.run(["kp3d_norm", "heatmaps"], {self.input: images.contiguous().numpy()})
-        return {"heatmaps": [torch.from_numpy(heat)], "kp3d_norm": torch.from_numpy(kp3d)}
+    def __call__(self, images: np.ndarray) -> dict[str, np.ndarray]:
+        kp3d, heat = self.session.run(["kp3d_norm", "heatmaps"],
+                                      {self.input: np.ascontiguousarray(images, np.float32)})
+        return {"heatmaps": heat, "kp3d_norm": kp3d}
 
 
 def _load_pose_onnx(path: Path, what: str, expect: Mapping[str, Any] | None) -> PoseEstimator:
@@ -280,10 +306,13 @@ def load_estimator(ckpt_path: str | Path, precision: str = "fp32", what: str = "
     check_if_pretrained(ckpt_path)
     if Path(ckpt_path).suffix == ".onnx":
         return _load_pose_onnx(Path(ckpt_path), what, expect)
+    from handkit.checkpoints import load_run_network  # a training checkpoint: torch and the network code
+    from handkit.inference import inference_path
+
     execution = inference_path(precision, channels_last, what)
     net, run = load_run_network(ckpt_path, what)
     execution.prepare(net)
     data = run["data"]
-    return PoseEstimator(net, int(data["input_size"]), int(net.heatmap_stride), float(data["crop_enlarge"]),
-                         data["scale_bone"], data.get("canonical_side"), trained=True,
-                         source=str(Path(ckpt_path).resolve()), inference=execution)
+    return PoseEstimator(TorchPoseNetwork(net, execution), int(data["input_size"]), int(net.heatmap_stride),
+                         float(data["crop_enlarge"]), data["scale_bone"], data.get("canonical_side"), trained=True,
+                         source=str(Path(ckpt_path).resolve()), inference=str(execution))

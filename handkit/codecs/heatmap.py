@@ -2,22 +2,15 @@
 and the peak with its sub-pixel Gaussian fit (:func:`decode_heatmap_peaks`, the evaluation decode).
 
 A keypoint at input pixel ``u`` lands at heatmap pixel ``(u + 0.5) / stride - 0.5`` (pixel centres
-at integer coordinates on both grids), so encode and decode invert each other exactly.
+at integer coordinates on both grids, :mod:`handkit.codecs.heatmap_grid`), so encode and decode
+invert each other exactly.
 """
 
 from __future__ import annotations
 
 import torch
 
-
-def to_heatmap_coords(uv, stride: float):
-    """(..., 2) input px -> heatmap px for an output ``stride`` times smaller (numpy or torch)."""
-    return (uv + 0.5) / stride - 0.5
-
-
-def from_heatmap_coords(xy, stride: float):
-    """(..., 2) heatmap px -> input px; inverse of :func:`to_heatmap_coords` (numpy or torch)."""
-    return (xy + 0.5) * stride - 0.5
+from handkit.codecs.heatmap_grid import from_heatmap_coords, to_heatmap_coords
 
 
 def encode_heatmaps(

@@ -21,13 +21,11 @@ from torch.utils.data import DataLoader, Dataset
 
 from handkit.alignment import normalize_root_relative
 from handkit.checks import check_number
+from handkit.data.augment import AugmentConfig, apply_pipeline, build_pipeline
 from handkit.data.roots import check_dataset_root
 from handkit.data.schema import HandDataset, column_array, read_dataset
 from handkit.data.seeding import AugmentRNG
 from handkit.data.transforms import (
-    AugmentConfig,
-    apply_pipeline,
-    build_pipeline,
     compose_affines,
     crop_hand,
     hflip_affine,

@@ -5,7 +5,7 @@ also a random zoom / shift and a horizontal mirror, drawn with ``torch.rand`` so
 and ``torch.manual_seed`` control it), applied to RGB (bilinear), depth (nearest, so invalid 0 never
 blends into valid readings), boxes (extent of the warped corners) and body keypoints by the same
 matrix, which the item returns as ``affine``. Photometric augmentation (albumentations colour
-jitter, noise, blur: :func:`handkit.data.transforms.build_photometric_pipeline`) acts on the RGB before the
+jitter, noise, blur: :func:`handkit.data.augment.build_photometric_pipeline`) acts on the RGB before the
 RGB-D fusion of :mod:`handkit.data.fusion`; then ImageNet normalisation.
 
 A mirror makes a left hand look like a right one: sides swap (unknown stays unknown) and the body
@@ -36,14 +36,13 @@ import torch
 from torch.utils.data import Dataset
 
 from handkit.checks import check_number
+from handkit.data.augment import AugmentConfig, build_photometric_pipeline
 from handkit.data.datamodule import SplitDataModule, load_rgb
 from handkit.data.depth import load_depth_mm
 from handkit.data.fusion import RGBDFusion
 from handkit.data.schema import HandDataset, column_array
 from handkit.data.seeding import AugmentRNG
 from handkit.data.transforms import (
-    AugmentConfig,
-    build_photometric_pipeline,
     compose_affines,
     hflip_affine,
     letterbox_affine,

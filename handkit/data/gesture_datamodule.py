@@ -25,12 +25,13 @@ import numpy as np
 from torch.utils.data import Dataset
 
 from handkit.checks import check_number
+from handkit.data.augment import AugmentConfig, build_photometric_pipeline
 from handkit.data.datamodule import SplitDataModule, load_rgb
 from handkit.data.depth import load_depth_mm
 from handkit.data.gesture_crop import depth_input, gesture_crop
 from handkit.data.schema import HandDataset, column_array
 from handkit.data.seeding import AugmentRNG
-from handkit.data.transforms import AugmentConfig, build_photometric_pipeline, to_tensor_image
+from handkit.data.transforms import to_tensor_image
 from handkit.hand.gestures import ClassSet, class_set
 
 log = logging.getLogger(__name__)

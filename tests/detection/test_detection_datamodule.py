@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from handkit.data.augment import AugmentConfig
 from handkit.data.detection_datamodule import DetectionDataModule, DetectionDataset
 from handkit.data.fusion import RGBDFusion
 from handkit.data.schema import read_dataset
@@ -14,7 +15,6 @@ from handkit.data.synth import generate_dataset
 from handkit.data.transforms import (
     IMAGENET_MEAN,
     IMAGENET_STD,
-    AugmentConfig,
     compose_affines,
     hflip_affine,
     letterbox_affine,

@@ -8,12 +8,11 @@ import os
 import numpy as np
 import pytest
 import torch
-from torch import nn
 
 from handkit.alignment import normalize_root_relative
 from handkit.capture.estimators import UNTRAINED_SIZES, load_estimator, reference_bone_mm, untrained_estimator
 from handkit.checkpoints import load_run_network
-from handkit.codecs.heatmap import to_heatmap_coords
+from handkit.codecs.heatmap_grid import to_heatmap_coords
 from handkit.data.transforms import square_crop_affine, warp_points
 from handkit.hand.shape import FOREARM_STUB, WRIST_RADIUS
 from handkit.render import project
@@ -66,19 +65,19 @@ def test_render_sequence_shows_both_hands_with_depth(sequence):
         CL.render_sequence([[]] + sequence.truth, "5")
 
 
-class OracleNet(nn.Module):
-    """Returns, crop by crop, the ground-truth normalised joints and a one-hot wrist heatmap."""
+class OracleNet:
+    """Returns, crop by crop, the ground-truth normalised joints and a one-hot wrist heatmap (the
+    pose network protocol of :class:`handkit.capture.estimators.PoseEstimator`: NumPy in and out)."""
 
     def __init__(self, joints: np.ndarray, wrist_hm: np.ndarray, size: int):
-        super().__init__()
-        self.joints, self.wrist_hm, self.size, self.used = torch.as_tensor(joints), wrist_hm, size, 0
+        self.joints, self.wrist_hm, self.size, self.used = np.asarray(joints), wrist_hm, size, 0
 
-    def forward(self, images):
+    def __call__(self, images):
         n, s = len(images), self.size // 4
-        heat = torch.zeros(n, 21, s, s)
+        heat = np.zeros((n, 21, s, s), np.float32)
         for k, (x, y) in enumerate(np.rint(self.wrist_hm[self.used: self.used + n]).astype(int)):
             heat[k, 0, y, x] = 1.0
-        out = {"heatmaps": [heat], "kp3d_norm": self.joints[self.used: self.used + n]}
+        out = {"heatmaps": heat, "kp3d_norm": self.joints[self.used: self.used + n]}
         self.used += n
         return out
 
@@ -240,7 +239,8 @@ def test_a_real_lightning_checkpoint_loads_with_weights_only(tmp_path):
     assert est.trained and est.input_size == 32 and est.source == str(ckpt.resolve())
     x = torch.randn(2, 3, 32, 32)
     with torch.no_grad():
-        torch.testing.assert_close(est.network(x)["kp3d_norm"], net.eval()(x)["kp3d_norm"], rtol=1e-4, atol=1e-5)
+        want = net.eval()(x)["kp3d_norm"].numpy()
+    np.testing.assert_allclose(est.network(x.numpy())["kp3d_norm"], want, rtol=1e-4, atol=1e-5)
 
 
 def test_the_closed_loop_perceives_with_the_shipped_pose_model_by_default(tmp_path):

@@ -39,8 +39,7 @@ class HandkitNets:
     def __init__(self, detector: str, pose: str | None = None, classifier: str | None = None, score_threshold: float = 0.3,
                  max_hands: int = 2, precision: str = "fp32", channels_last: bool = False,
                  bone_mm: float | None = None):
-        from handkit.capture.classifier import load_classifier  # torch: imported by the backend that runs it
-        from handkit.capture.estimators import load_detector, load_estimator
+        from handkit.capture.estimators import load_detector, load_estimator  # torch only for a .ckpt
         from handkit.inference import inference_path
 
         execution = inference_path(precision, channels_last, "backends.handkit")
@@ -48,8 +47,11 @@ class HandkitNets:
                                       execution.channels_last)
         self.pose = None if pose is None else load_estimator(pose, execution.precision,
                                                              channels_last=execution.channels_last)
-        self.classifier = (None if classifier is None  # its own choice for auto (load_classifier)
-                           else load_classifier(classifier, precision, channels_last, what="backend.classifier"))
+        self.classifier = None
+        if classifier is not None:  # its own choice for auto (load_classifier)
+            from handkit.capture.classifier import load_classifier
+
+            self.classifier = load_classifier(classifier, precision, channels_last, what="backend.classifier")
         self.max_hands = max_hands
         self.bone_mm = bone_mm
         self.name = (f"handkit detector={Path(detector).name}"
