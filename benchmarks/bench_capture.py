@@ -89,6 +89,7 @@ from handkit.checkpoints import model_from_config
 from handkit.config import CONF_DIR, compose_config, cpu_has_native_bf16
 from handkit.export import export_onnx, export_pose_onnx
 from handkit.outputs import atomic_output_file
+from handkit.reports.stamp import stamp_line
 from handkit.skeleton import WRIST
 from handkit.teleop.closed_loop import RenderedSequence, render_sequence
 from handkit.teleop.mapping import MappingConfig
@@ -547,7 +548,7 @@ def write_report(out: Path, args, rows, mp_rows, models, notes, mp_status, load_
         "",
     ]
     with atomic_output_file(out, TOOL) as tmp:
-        tmp.write_text("\n".join(lines), encoding="utf-8")
+        tmp.write_text("\n".join([*lines, "", stamp_line(), ""]), encoding="utf-8")
     print(f"wrote {out}")
     summary = {"command": command.strip(), "threads": args.threads, "goal_s": GOAL_S, "quick": bool(args.quick),
                "machine": machine_line(),

@@ -17,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, f
 from benchmarks.machine import machine_line
 from data_tools.convert import create_converter, run_conversion
 from data_tools.fixtures.freihand import make_freihand
+from handkit.reports.stamp import stamp_line
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
@@ -47,7 +48,7 @@ def main() -> None:
         "",
     ]
     REPORTS.mkdir(exist_ok=True)
-    (REPORTS / "convert_speed.md").write_text("\n".join(lines))
+    (REPORTS / "convert_speed.md").write_text("\n".join([*lines, "", stamp_line(), ""]))
     print("\n".join(lines))
 
 

@@ -41,6 +41,7 @@ from benchmarks.timing import count_flops, matmul_runners, ort_session_options, 
 from handkit.checkpoints import model_from_config
 from handkit.config import cpu_has_native_bf16
 from handkit.export import DetectorWithDecoding, export_onnx
+from handkit.reports.stamp import stamp_line
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 DETECTORS = ("centernet", "handdetnet", "duhandlocnet")
@@ -222,7 +223,7 @@ def write_report(rows, args, load_start, load_end, total_s) -> None:
         "",
     ]
     out = REPORTS / "detection_speed.md"
-    out.write_text("\n".join(lines))
+    out.write_text("\n".join([*lines, "", stamp_line(), ""]))
     print(f"wrote {out}")
 
 

@@ -39,6 +39,7 @@ from handkit.checkpoints import model_from_config
 from handkit.config import cpu_has_native_bf16
 from handkit.export import export_classifier_onnx
 from handkit.hand.gestures import class_set
+from handkit.reports.stamp import stamp_line
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 EXPERIMENTS = {"RGB-EfficientNet": "cls_rgb", "Depth-EfficientNet": "cls_depth", "HandClasNet": "cls_handclasnet"}
@@ -137,7 +138,7 @@ def write_report(rows, args, load_start, load_end, total_s) -> None:
     REPORTS.mkdir(exist_ok=True)
     out = REPORTS / "gesture_speed.md"
     tmp = out.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines))
+    tmp.write_text("\n".join([*lines, "", stamp_line(), ""]))
     os.replace(tmp, out)
     print(f"wrote {out}")
 

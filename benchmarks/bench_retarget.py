@@ -22,6 +22,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
 
 from benchmarks.machine import machine_line
+from handkit.reports.stamp import stamp_line
 from handkit.teleop.pilots import keyframe_pilot
 from handkit.teleop.scenarios import TASKS
 from handkit.teleop.scoring import finger_mapping_scores, score_run
@@ -80,7 +81,7 @@ def main() -> None:
         lines.append("The load exceeded the cores during the run: the times are inflated.")
     lines.append("")
     REPORTS.mkdir(exist_ok=True)
-    (REPORTS / "teleop_retarget.md").write_text("\n".join(lines))
+    (REPORTS / "teleop_retarget.md").write_text("\n".join([*lines, "", stamp_line(), ""]))
     print(f"wrote {REPORTS / 'teleop_retarget.md'}")
 
 

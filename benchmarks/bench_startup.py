@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, f
 from benchmarks.machine import machine_line
 from data_tools.synth_video import write_synth_video
 from handkit.outputs import atomic_output_file
+from handkit.reports.stamp import stamp_line
 
 BIN = Path(sys.executable).parent
 TOOLS = ("handkit-train", "handkit-eval", "handkit-capture", "handkit-teleop", "handkit-export", "handkit-report",
@@ -84,7 +85,7 @@ def main() -> None:
                    "what would bring it under the goal."), "",
               machine_line(), ""]
     with atomic_output_file(args.out, "bench_startup", force=False) as tmp_out:
-        tmp_out.write_text("\n".join(lines))
+        tmp_out.write_text("\n".join([*lines, "", stamp_line(), ""]))
     print(f"wrote {args.out}")
 
 

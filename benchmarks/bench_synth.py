@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, f
 from benchmarks.machine import machine_line
 from data_tools.preview import write_preview
 from handkit.data.synth import generate_dataset, render_sample
+from handkit.reports.stamp import stamp_line
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 RESULTS = Path(__file__).resolve().parent / "results"  # machine-readable, read by benchmarks/perf_report.py
@@ -88,7 +89,7 @@ def main() -> None:
         f"{machine_line()} numpy {np.__version__}, OpenCV {cv2.__version__}.",
         "",
     ]
-    (REPORTS / "synth_speed.md").write_text("\n".join(lines))
+    (REPORTS / "synth_speed.md").write_text("\n".join([*lines, "", stamp_line(), ""]))
     print(f"wrote {REPORTS / 'synth_speed.md'}")
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "synth.json").write_text(json.dumps({

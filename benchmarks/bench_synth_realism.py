@@ -74,6 +74,7 @@ from handkit.capture.types import HandDetection
 from handkit.data.synth import render_sample
 from handkit.hand.joint_geometry import palm_frame
 from handkit.metrics.pose2d import pck_2d
+from handkit.reports.stamp import stamp_line
 from handkit.skeleton import FINGER_BASES, HAND_BONES, MIDDLE_MCP, WRIST
 from handkit.viz import draw_label
 
@@ -603,7 +604,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         "",
     ]
     args.out_md.parent.mkdir(parents=True, exist_ok=True)
-    args.out_md.write_text("\n".join(lines), encoding="utf-8")
+    args.out_md.write_text("\n".join([*lines, "", stamp_line(), ""]), encoding="utf-8")
     print(f"wrote {args.out_md}, {args.out_json}, {args.out_sheet} ({sheet_bytes / 1e6:.2f} MB) in {total_s:.0f} s")
 
 

@@ -28,6 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root, for benchmarks.*
 
 from benchmarks.machine import machine_line
+from handkit.reports.stamp import stamp_line
 from handkit.teleop import sim
 from handkit.teleop.pilots import keyframe_pilot, move_pilot
 from handkit.teleop.scenarios import TASKS
@@ -154,7 +155,7 @@ def main() -> None:
                      "the p90 / max frame times and lowers the real-time factors; the medians are the robust figures.")
     lines.append("")
     REPORTS.mkdir(exist_ok=True)
-    (REPORTS / "teleop_speed.md").write_text("\n".join(lines))
+    (REPORTS / "teleop_speed.md").write_text("\n".join([*lines, "", stamp_line(), ""]))
     print(f"wrote {REPORTS / 'teleop_speed.md'}")
     results["machine"] = machine_line()
     RESULTS.mkdir(exist_ok=True)

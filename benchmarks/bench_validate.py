@@ -20,6 +20,7 @@ from benchmarks.machine import machine_line
 from data_tools.fixtures.projected_hands import many_hands_dataset
 from handkit.data.synth import generate_dataset
 from handkit.data.validate import validate_dataset
+from handkit.reports.stamp import stamp_line
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 
@@ -78,7 +79,7 @@ def main() -> None:
         "",
     ]
     REPORTS.mkdir(exist_ok=True)
-    (REPORTS / "validate_speed.md").write_text("\n".join(lines))
+    (REPORTS / "validate_speed.md").write_text("\n".join([*lines, "", stamp_line(), ""]))
     print("\n".join(lines))
 
 

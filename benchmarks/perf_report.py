@@ -12,6 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+from handkit.reports.stamp import stamp_line
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 OUT = ROOT / "reports" / "perf.md"
@@ -268,7 +270,7 @@ def main() -> int:
     lines += [f"The {name} section was measured on another machine: {m}" for name, m in others.items()] + [""]
     OUT.parent.mkdir(exist_ok=True)
     tmp = OUT.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines), encoding="utf-8")
+    tmp.write_text("\n".join([*lines, "", stamp_line(), ""]), encoding="utf-8")
     tmp.replace(OUT)
     print(f"wrote {OUT}")
     return 0

@@ -41,6 +41,7 @@ from handkit.reports.seeds import (
     spread_columns,
     stat,
 )
+from handkit.reports.stamp import stamp_line
 
 #: Keys of a recorded protocol (``record["protocol"]``) that change no reported number: the
 #: protocol's label and the score threshold of the run's test figure. Every other key is compared.
@@ -299,8 +300,9 @@ def _tex_escape(text: str) -> str:
 def write_table(df: pd.DataFrame, out_dir: Path, name: str, title: str, notes: list[str],
                 force: bool = False, formats: dict[str, str] | None = None,
                 md_columns: Sequence[str] | None = None) -> list[Path]:
-    """Write ``name``.md (title, table, notes), ``name``.tex and ``name``.csv into ``out_dir``, each
-    through the output guard (only files a handkit tool wrote are overwritten unless ``force``).
+    """Write ``name``.md (title, table, notes, the provenance stamp of :mod:`handkit.reports.stamp`),
+    ``name``.tex (stamp as a comment) and ``name``.csv into ``out_dir``, each through the output guard
+    (only files a handkit tool wrote are overwritten unless ``force``).
 
     Markdown and LaTeX show ``md_columns`` (default: all) with the number formats ``formats``
     (column -> kind of :mod:`handkit.reports.formats`); the CSV holds every column at full precision
@@ -308,12 +310,14 @@ def write_table(df: pd.DataFrame, out_dir: Path, name: str, title: str, notes: l
     shown = shown_frame(df, formats)
     if md_columns is not None:
         shown = shown[list(md_columns)]
+    stamp = stamp_line()
     md = [f"# {title}", "", shown.to_markdown(index=False, disable_numparse=True), ""]
     md += [f"- {n}" for n in notes]
+    md += ["", stamp]
     tex = shown.map(_tex_escape).rename(columns=_tex_escape)
     texts = {
         "md": "\n".join(md) + "\n",
-        "tex": tex.to_latex(index=False, na_rep="--", caption=title, label=f"tab:{name}", escape=False),
+        "tex": f"% {stamp}\n" + tex.to_latex(index=False, na_rep="--", caption=title, label=f"tab:{name}", escape=False),
         "csv": csv_frame(df).to_csv(index=False),
     }
     paths = []
