@@ -23,7 +23,7 @@ DET_TUNE_CMD := $(DET_CMD) init_from=$(PRETRAINED_RUNS)/hand_detector/checkpoint
 POSE_CMD := handkit-train experiment=pose3d_full preset=cpu_converge
 CLS_CMD := handkit-train experiment=cls_handclasnet preset=cpu_converge
 
-.PHONY: install demo demo-detection demo-teleop demo-capture demo-gestures pretrained test test-slow lint bench clean-runs
+.PHONY: install demo demo-detection demo-teleop demo-capture demo-gestures pretrained pretrained-reports test test-slow lint bench clean-runs
 
 install: $(STAMP)
 
@@ -120,6 +120,16 @@ pretrained: install
 		--note "two segments: $(DET_CMD) (2500 steps), then $(DET_TUNE_CMD)"
 	$(BIN)/python -m handkit.pretrained.card pose $(PRETRAINED_RUNS)/hand_pose3d --command "$(POSE_CMD)"
 	$(BIN)/python -m handkit.pretrained.card classifier $(PRETRAINED_RUNS)/gesture_classifier --command "$(CLS_CMD)"
+
+# The shipped models' tables (reports/pretrained/, stamped) from the runs `make pretrained` leaves, with
+# MediaPipe's row on the pose net's test split (about 4 minutes)
+PRETRAINED_POSE_DATA := data/synth_crops_128_n10000_s0_tilt60_mesh
+pretrained-reports: install
+	$(BIN)/handkit-eval backend=mediapipe data=synth_crops data.root=$(PRETRAINED_POSE_DATA) split=test \
+		hydra.run.dir=$(PRETRAINED_RUNS)/eval_mediapipe_pose
+	$(BIN)/handkit-report ablation $(PRETRAINED_RUNS)/hand_pose3d $(PRETRAINED_RUNS)/eval_mediapipe_pose --out reports/pretrained
+	$(BIN)/handkit-report detection $(PRETRAINED_RUNS)/hand_detector_finetune --out reports/pretrained
+	$(BIN)/handkit-report gestures $(PRETRAINED_RUNS)/gesture_classifier --out reports/pretrained
 
 test: install
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)

@@ -21,8 +21,7 @@ UNSTAMPED = {
     "gestures_teleop.md", "perf.md", "pose3d_ablation.md", "synth_speed.md", "teleop_b8.md",
     "teleop_closed_loop.md", "teleop_closed_loop/teleop_b8.md", "teleop_closed_loop/teleop_closed_loop.md",
     "teleop_gain_sweep/teleop_b8.md", "teleop_noise_sweep/teleop_b8.md", "teleop_retarget.md", "teleop_speed.md",
-    "validate_speed.md", "synth_realism.md", "startup.md", "pretrained/detection.md", "pretrained/gestures.md",
-    "pretrained/gestures_per_class.md", "pretrained/gestures_sota.md", "pretrained/pose3d_ablation.md",
+    "validate_speed.md", "synth_realism.md", "startup.md", "pretrained/detection.md",
 }
 
 
