@@ -49,7 +49,9 @@ FINGER_TIPS: tuple[int, ...] = (4, 8, 12, 16, 20)
 
 #: Named joints used by root / scale conventions.
 WRIST = 0
+INDEX_MCP = 5
 MIDDLE_MCP = 9
+LITTLE_MCP = 17
 REFERENCE_BONES: dict[str, tuple[int, int]] = {
     "index_mcp_pip": (5, 6),
     "middle_mcp_pip": (9, 10),

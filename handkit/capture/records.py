@@ -64,7 +64,7 @@ import numpy as np
 from handkit.hand.joint_geometry import palm_frame
 from handkit.outputs import atomic_output_file, normal_mode
 from handkit.rotations import rotmat_to_quat
-from handkit.skeleton import NUM_HAND_JOINTS, WRIST
+from handkit.skeleton import INDEX_MCP, LITTLE_MCP, NUM_HAND_JOINTS, WRIST
 
 if TYPE_CHECKING:
     from handkit.data.schema import HandDataset
@@ -115,6 +115,13 @@ MAX_RECORD_GAP_S = 60.0
 #: A record's ``t`` may differ from its frame's nominal time ``t0 + frame / fps`` by at most this
 #: fraction of a frame period (the scripted pilots' capture jitter is clipped to 0.45).
 FRAME_TIME_TOLERANCE = 0.5
+#: A read quaternion's norm may differ from 1 by this much (rounding in a file), and is normalised.
+QUAT_NORM_TOL = 1e-3
+#: Largest angle, deg, between a read quaternion and the palm frame of the record's own joints.
+QUAT_PALM_TOL_DEG = 5.0
+#: The palm frame is defined when the angle between wrist -> index MCP and wrist -> little MCP has a
+#: sine above this (a real hand's is about 0.6; a flat or collapsed palm is the mapping's degenerate hand).
+PALM_DEFINED_SIN = 0.1
 #: The records of one frame share its capture time up to this, s.
 SAME_FRAME_TIME_TOL_S = 1e-6
 
@@ -214,6 +221,30 @@ def _number_array(value: Any, shape: tuple[int, ...], where: str) -> np.ndarray:
     return np.array([np.nan if v is None else float(v) for v in flat]).reshape(shape)
 
 
+def checked_quat(quat: np.ndarray, kp3d: np.ndarray, side: str, where: str) -> np.ndarray:
+    """A read record's palm quaternion, normalised: ValueError naming ``where`` when its norm is
+    off unit by more than :data:`QUAT_NORM_TOL` (not a rotation) or, where the joints define a palm
+    frame (finite, the wrist / index MCP / little MCP triangle not flat: :data:`PALM_DEFINED_SIN`),
+    when it turns more than :data:`QUAT_PALM_TOL_DEG` away from it (the record contradicts itself:
+    the mapping would follow a wrong orientation). NaN stays NaN."""
+    if not np.isfinite(quat).all():
+        return quat
+    norm = float(np.linalg.norm(quat))
+    if abs(norm - 1.0) > QUAT_NORM_TOL:
+        raise ValueError(f"{where}: field 'quat' {quat.tolist()} is not a unit quaternion (norm {norm:.4g})")
+    if abs(norm - 1.0) > 1e-12:  # a unit quaternion as written stays bit for bit what it was
+        quat = quat / norm
+    a, b = kp3d[INDEX_MCP] - kp3d[WRIST], kp3d[LITTLE_MCP] - kp3d[WRIST]
+    spread = float(np.linalg.norm(np.cross(a, b)))  # |a||b| sin: the palm triangle's spread
+    if np.isfinite(kp3d).all() and spread > PALM_DEFINED_SIN * float(np.linalg.norm(a) * np.linalg.norm(b)):
+        palm = rotmat_to_quat(palm_frame(kp3d, side))
+        off = float(np.degrees(2.0 * np.arccos(min(1.0, abs(float(np.dot(palm, quat)))))))
+        if off > QUAT_PALM_TOL_DEG:
+            raise ValueError(f"{where}: field 'quat' is {off:.0f} deg from the palm frame of the record's own joints "
+                             f"(more than {QUAT_PALM_TOL_DEG:g}): quat and kp3d_rel / wrist disagree")
+    return quat
+
+
 def record_from_dict(obj: Any, where: str = "record", version: str = RECORD_SCHEMA_VERSION) -> HandRecord:
     """Validate one JSON object of a ``version`` file -> record; errors name ``where`` (e.g.
     ``"file.jsonl:3"``) and the field as that version names it."""
@@ -263,6 +294,7 @@ def record_from_dict(obj: Any, where: str = "record", version: str = RECORD_SCHE
             raise ValueError(f"{where}: field 'wrist_source' must be one of {WRIST_SOURCES} or null, got {value!r}")
         else:
             arrays[name] = value
+    arrays["quat"] = checked_quat(arrays["quat"], arrays["kp3d_rel"] + arrays["wrist"], obj["side"], where)
     return HandRecord(
         frame=frame,
         t=float(t),

@@ -241,8 +241,8 @@ def test_absurd_or_inconsistent_timing_is_refused_naming_file_and_line(tmp_path,
 def test_records_of_one_frame_share_its_time(tmp_path):
     a = record_from_kp3d(0, 0.0, "right", joints_at([0, 0, 500]))
     b = record_from_kp3d(0, 0.01, "left", joints_at([0, 0, 500], "left"))
-    path = write_records(tmp_path / "s.jsonl", [[a, a]])
-    edit_line(path, 3, side="left", t=0.01)
+    path = write_records(tmp_path / "s.jsonl", [[a, dataclasses.replace(b, t=0.0)]])
+    edit_line(path, 3, t=0.01)
     with pytest.raises(ValueError, match=r":3: t = 0.01 s, but an earlier record of frame 0 has t = 0.0 s"):
         read_records(path)
     with pytest.raises(ValueError, match=r"frames\[0\]\[1\]: t = 0.01 s, but an earlier record"):
@@ -276,3 +276,23 @@ def test_the_bounds_are_named_constants_and_overridable(tmp_path):
     with pytest.raises(ValueError, match=r"MAX_STREAM_DURATION_S / max_duration_s"):
         read_records(path, max_duration_s=0.2)
     assert MAX_STREAM_DURATION_S == 600.0 and MAX_RECORD_GAP_S == 60.0
+
+
+
+@pytest.mark.parametrize(("quat", "match"), [
+    ([5.0, 0.0, 0.0, 0.0], r":2: field 'quat' \[5.0, 0.0, 0.0, 0.0\] is not a unit quaternion \(norm 5\)"),
+    ([0.0, 1.0, 0.0, 0.0], r":2: field 'quat' is \d+ deg from the palm frame of the record's own joints"),
+])
+def test_a_quaternion_that_is_no_rotation_or_contradicts_the_joints_is_refused(tmp_path, quat, match):
+    path = write_records(tmp_path / "s.jsonl", stream())
+    edit_line(path, 2, quat=quat)
+    with pytest.raises(ValueError, match=match):
+        read_records(path)
+
+
+def test_a_quaternion_rounded_in_the_file_is_read_normalised(tmp_path):
+    path = write_records(tmp_path / "s.jsonl", stream())
+    q = stream()[0][0].quat
+    edit_line(path, 2, quat=(np.asarray(q) * 1.0005).tolist())
+    _, frames = read_records(path)
+    np.testing.assert_allclose(frames[0][0].quat, q, atol=1e-12)
