@@ -133,14 +133,19 @@ class GraphMetadata:
                              "a square size")
         return height
 
-    def number(self, key: str) -> float:
-        """The metadata value ``key`` as a finite number; ValueError naming the file and the key."""
+    def number(self, key: str, lo: float, hi: float, integer: bool = False) -> float:
+        """The metadata value ``key`` as a finite number in [``lo``, ``hi``] (an integer when
+        ``integer``); ValueError naming the file and the key otherwise (finite but absurd values,
+        e.g. a crop factor of 1e30, are refused as firmly as non-numbers)."""
         try:
             value = float(self.values[key])
         except ValueError:
             value = float("nan")
         if not np.isfinite(value):
             raise self.error(f"metadata {key}={self.values[key]!r} is not a finite number")
+        if not lo <= value <= hi or (integer and value != int(value)):
+            kind = "an integer" if integer else "a number"
+            raise self.error(f"metadata {key}={self.values[key]!r} is not {kind} in [{lo:g}, {hi:g}]")
         return value
 
     def names(self, key: str) -> tuple[str, ...]:

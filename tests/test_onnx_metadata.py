@@ -57,7 +57,7 @@ def test_metadata_round_trips(tmp_path):
     assert meta.values[VERSION_KEY] == VERSION and meta.values["input_layout"] == "NCHW"
     assert meta.inputs == {"images": imagenet_input()}
     assert meta.inputs["images"].channels == ("R", "G", "B") and meta.inputs["images"].mean[0] == pytest.approx(0.485)
-    assert meta.number("crop_enlarge") == 1.2 and meta.number("heatmap_stride") == 4.0
+    assert meta.number("crop_enlarge", 1, 4) == 1.2 and meta.number("heatmap_stride", 1, 16, integer=True) == 4.0
     assert meta.values["scale_bone"] == "middle_mcp_pip" and meta.values["canonical_side"] == "none"
     assert read(write_graph(tmp_path / "e.onnx", pose_meta()), expect={"crop_enlarge": 1.2, "heatmap_stride": 4,
                                                                          "canonical_side": None})
@@ -100,10 +100,27 @@ def test_normalisation_and_numbers_are_checked(tmp_path):
                                          r"\[0\.5, 0\.5, 0\.5\].*handkit's preprocessing makes"):
         got.check_input("images", imagenet_input())
     with pytest.raises(ValueError, match=r"g\.onnx: metadata crop_enlarge='wide' is not a finite number"):
-        got.number("crop_enlarge")
+        got.number("crop_enlarge", 1, 4)
     with pytest.raises(ValueError, match=r"g\.onnx: input_size 16x24: handkit's capture chain feeds square inputs"):
         got.square_size()
     with pytest.raises(ValueError, match="not pose3d metadata keys"):
         graph_metadata("pose3d", "Pose3DNet", (16, 24), {}, {}, {"fusion": "rgb"})
     with pytest.raises(FileNotFoundError, match=r"backend\.pose: .*missing\.onnx not found"):
         onnx_session(tmp_path / "missing.onnx", "backend.pose")
+
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"crop_enlarge": "1e30"}, r"metadata crop_enlarge='1e30' is not a number in \[1, 4\]"),
+    ({"heatmap_stride": "0"}, r"metadata heatmap_stride='0' is not an integer in \[1, 16\]"),
+    ({"heatmap_stride": "2.5"}, r"metadata heatmap_stride='2.5' is not an integer"),
+])
+def test_finite_but_absurd_pose_metadata_is_refused_when_the_estimator_loads(tmp_path, changes, message):
+    from handkit.capture.estimators import load_estimator
+
+    size = (16, 16)
+    meta = graph_metadata("pose3d", "Pose3DNet", size, {"images": imagenet_input()},
+                          {"kp3d_norm": "joints", "heatmaps": "maps"}, SETTINGS)
+    path = write_graph(tmp_path / "g.onnx", {**meta, **changes}, size=size)
+    with pytest.raises(ValueError, match=r"^backend\.pose: .*g\.onnx: " + message):
+        load_estimator(path, what="backend.pose")

@@ -168,5 +168,5 @@ def _load_onnx(path: Path, what: str, expect: Mapping[str, Any] | None) -> Gestu
     if meta.outputs[0] != "log_prob" or session.get_outputs()[0].shape[-1] != len(classes):
         raise meta.error(f"first output must be log_prob (B, {len(classes)}) for its {len(classes)} classes, got "
                          f"{meta.outputs[0]} of shape {session.get_outputs()[0].shape}")
-    return GestureClassifier(session, classes, meta.square_size(), meta.number("margin_px"), meta.number("gate_mm"), streams,
+    return GestureClassifier(session, classes, meta.square_size(), meta.number("margin_px", 0.0, 1000.0), meta.number("gate_mm", 1e-3, 10000.0), streams,
                              str(path.resolve()))

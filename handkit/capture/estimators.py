@@ -40,6 +40,8 @@ from handkit.onnx_metadata import DETECTOR_CLASSES, imagenet_input, onnx_session
 from handkit.pretrained import check_if_pretrained
 from handkit.skeleton import REFERENCE_BONES, WRIST
 
+#: Largest crop enlargement (box side -> crop side) accepted from a graph's metadata.
+MAX_CROP_ENLARGE = 4.0
 #: Sizes of the untrained stand-in pose network (the CPU preset's 3DHandPoseNet).
 UNTRAINED_SIZES = {"cascade": True, "num_stacks": 2, "channels": 32, "hourglass_depth": 3, "input_size": 64,
                    "part_channels": 16, "fc_hidden": 128, "dropout": 0.1}
@@ -289,7 +291,14 @@ def _load_pose_onnx(path: Path, what: str, expect: Mapping[str, Any] | None) -> 
         raise meta.error(f"metadata scale_bone {scale_bone!r} is not one of {sorted(REFERENCE_BONES)}")
     if side not in ("left", "right", "none"):
         raise meta.error(f"metadata canonical_side {side!r} is not left, right or none")
-    return PoseEstimator(net, meta.square_size(), int(meta.number("heatmap_stride")), meta.number("crop_enlarge"), scale_bone,
+    size = meta.square_size()
+    stride = int(meta.number("heatmap_stride", 1, size, integer=True))
+    heat = {o.name: o for o in net.session.get_outputs()}.get("heatmaps")
+    heat_side = heat.shape[-1] if heat is not None and len(heat.shape) == 4 else None  # (B, 21, h, w)
+    if isinstance(heat_side, int) and heat_side * stride != size:
+        raise meta.error(f"metadata heatmap_stride={stride} does not fit the graph: its {heat_side} px heatmaps "
+                         f"x {stride} != the {size} px input")
+    return PoseEstimator(net, size, stride, meta.number("crop_enlarge", 1.0, MAX_CROP_ENLARGE), scale_bone,
                          None if side == "none" else side, trained=True, source=str(path.resolve()))
 
 
