@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 #: Frame rate assumed when a video or webcam reports none (CAP_PROP_FPS of 0 or NaN), frames/s.
 FALLBACK_FPS = 30.0
+#: Largest webcam index accepted (OpenCV's V4L2 backend numbers /dev/video0 ...).
+MAX_CAMERA_INDEX = 1023
 #: Depth encodings decoded to mm (``unknown`` is not known to be mm, so it gives no depth).
 MM_DEPTH_ENCODINGS = ("uint16_mm", "rhd_rg8_5m")
 #: Bytes at a PNG / JPEG file's end searched for its end marker (a cut file is refused).
@@ -145,6 +147,8 @@ class VideoSource:
         if isinstance(path_or_index, str) and path_or_index.isdigit():
             path_or_index = int(path_or_index)
         self.camera = isinstance(path_or_index, int) and not isinstance(path_or_index, bool)
+        if self.camera and not 0 <= path_or_index <= MAX_CAMERA_INDEX:  # OpenCV crashes on some (-1)
+            raise CaptureSourceError(f"source={path_or_index}: a camera index must be 0-{MAX_CAMERA_INDEX}")
         self.source = path_or_index if self.camera else Path(path_or_index)
         self.kind = "webcam" if self.camera else "video"
         self.name = f"camera:{self.source}" if self.camera else str(self.source)

@@ -213,3 +213,11 @@ def test_bag_source_missing_file(tmp_path):
     pytest.importorskip("pyrealsense2")
     with pytest.raises(CaptureSourceError, match="no such .bag file"):
         BagSource(tmp_path / "missing.bag")
+
+
+@pytest.mark.parametrize("spec", [-1, "-1", 1024])
+def test_a_camera_index_out_of_range_is_refused_before_opencv_sees_it(spec):
+    from handkit.capture.sources import open_source
+
+    with pytest.raises(CaptureSourceError, match=r"(camera index must be 0-1023|-1: no such)"):
+        open_source(spec)
