@@ -56,19 +56,17 @@ demo-detection: install
 
 # Scripted pilots through the mapping, IK and MuJoCo -> reports/teleop_b8.md (a few minutes);
 # add the closed loop with TELEOP_CKPT=runs/demo_pose3d/3_pose3d_full/checkpoints/last.ckpt
-# A rendered two-hand clip -> handkit-capture with MediaPipe, and with briefly trained handkit networks
-# (DuHandLocNet two-class + 3DHandPoseNet on the CPU preset's synthetic data and steps) -> records +
-# annotated videos, and the clip driving the robot (about 10 minutes on 2 cores)
+# A rendered two-hand clip -> handkit-capture with MediaPipe and with the models that ship with handkit
+# (handkit/pretrained/) -> records + annotated videos, and the clip driving the robot through each
+# (about 2 minutes on 2 cores)
 demo-capture: install
 	rm -rf $(CAPTURE_RUNS)
 	$(BIN)/handkit-data synth-video --out $(CAPTURE_RUNS)/clip.mp4 --truth $(CAPTURE_RUNS)/clip_truth.jsonl --seconds 3
 	$(BIN)/handkit-capture source=$(CAPTURE_RUNS)/clip.mp4 hydra.run.dir=$(CAPTURE_RUNS)/capture_mediapipe
-	$(BIN)/handkit-train experiment=det_duhandlocnet_sides preset=cpu hydra.run.dir=$(CAPTURE_RUNS)/train_detector
-	$(BIN)/handkit-train experiment=pose3d_full preset=cpu hydra.run.dir=$(CAPTURE_RUNS)/train_pose
-	$(BIN)/handkit-capture source=$(CAPTURE_RUNS)/clip.mp4 backend=handkit \
-		backends.handkit.detector=$(CAPTURE_RUNS)/train_detector/checkpoints/last.ckpt \
-		backends.handkit.pose=$(CAPTURE_RUNS)/train_pose/checkpoints/last.ckpt hydra.run.dir=$(CAPTURE_RUNS)/capture_handkit
+	$(BIN)/handkit-capture source=$(CAPTURE_RUNS)/clip.mp4 backend=handkit hydra.run.dir=$(CAPTURE_RUNS)/capture_handkit
 	$(BIN)/handkit-teleop pilot=capture pilot.source=$(CAPTURE_RUNS)/clip.mp4 hydra.run.dir=$(CAPTURE_RUNS)/teleop_mediapipe
+	$(BIN)/handkit-teleop pilot=capture pilot.source=$(CAPTURE_RUNS)/clip.mp4 pilot.backend=handkit \
+		hydra.run.dir=$(CAPTURE_RUNS)/teleop_handkit
 
 # Synthetic gesture crops -> RGB, depth and two-stream HandClasNet on the CPU preset -> the fused model
 # exported to ONNX -> the Table II gestures rendered as RGB-D, classified and mapped onto the robot hands

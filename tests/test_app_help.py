@@ -78,3 +78,12 @@ def test_help_composes_the_overrides_given_with_it(app, capsys):
     assert run_app(_main(app), [f"handkit-{app}", override, "--help"]) == 0
     config = capsys.readouterr().out.split("== Config ==")[1]
     assert {"train": "name: centernet", "teleop": "name: closed_loop"}[app] in config
+
+
+def test_a_required_setting_left_open_in_the_yaml_is_still_a_setting():
+    """``pilot.source: ???`` (missing until given) is a setting: giving it is not a typo."""
+    from handkit.cli.app import unknown_setting
+
+    assert unknown_setting("teleop", ["pilot=capture", "pilot.source=clip.mp4"]) is None
+    assert "did you mean pilot.source" in unknown_setting("teleop", ["pilot=capture", "pilot.sorce=clip.mp4"])
+    assert unknown_setting("train", ["-m", "trainer.max_step=1,2"]) is None  # a sweep: Hydra's to report

@@ -176,26 +176,18 @@ def test_unknown_backend_is_named():
         create_backend("nope")
 
 
-@pytest.mark.slow
-def test_briefly_trained_handkit_networks_capture_the_clip(tmp_path, clip):
-    """make demo-capture's handkit half: DuHandLocNet (two classes) and 3DHandPoseNet trained briefly
-    on the synthetic data, then the clip through handkit-capture with their checkpoints."""
-    from handkit.cli.train import train
-    from handkit.data.synth import generate_dataset
-
-    scenes = generate_dataset(tmp_path / "scenes", n=300, seed=21, kind="scenes", image_size=128, progress=False)
-    crops = generate_dataset(tmp_path / "crops", n=600, seed=3, kind="crops", image_size=128, max_tilt_deg=40.0,
-                             progress=False)
-    steps = ["trainer.max_steps=300", "trainer.val_check_interval=300", "logger=csv", "~callbacks.progress"]
-    train(compose_config("train", ["experiment=det_duhandlocnet_sides", "preset=cpu", f"data.root={scenes}", *steps],
-                         tmp_path / "det"))
-    train(compose_config("train", ["experiment=pose3d_full", "preset=cpu", f"data.root={crops}", *steps],
-                         tmp_path / "pose"))
-    over = [f"source={clip[0]}", "backend=handkit", f"backends.handkit.detector={tmp_path / 'det/checkpoints/last.ckpt'}",
-            f"backends.handkit.pose={tmp_path / 'pose/checkpoints/last.ckpt'}"]
-    summary = capture(compose_config("capture", over, tmp_path / "run"))
+def test_the_shipped_handkit_models_capture_the_clip_by_default(tmp_path, clip):
+    """``handkit-capture source=clip.mp4 backend=handkit`` with no model named: the detector and pose
+    net that ship with handkit (ONNX Runtime) find both hands in nearly every frame, each record on
+    its own side (measured: 90 of 91 frames, 178 records, 178 on the right side)."""
+    video, truth_path = clip
+    summary = capture(compose_config("capture", [f"source={video}", "backend=handkit"], tmp_path / "run"))
     _, frames = read_records(tmp_path / "run" / "records.jsonl")
-    assert summary["frames"] == 91 and sum(len(f) for f in frames) == sum(summary["records"].values())
+    _, truth = read_records(truth_path)
+    assert summary["frames"] == 91 and summary["backend"].startswith("handkit detector=hand_detector.onnx")
+    assert sum(len(f) == 2 for f in frames) >= 0.85 * 91  # both hands
+    right, total = _nearest_side_errors(frames, truth)
+    assert total >= 0.85 * 2 * 91 and right == total
     assert (tmp_path / "run" / "annotated.mp4").is_file()
 
 
