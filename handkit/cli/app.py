@@ -96,7 +96,7 @@ def unknown_setting(config_name: str, args: list[str]) -> str | None:
     for key in dotted:
         node, walked = base, []
         for part in key.split("."):
-            if not isinstance(node, DictConfig) or part not in node.keys():  # keys(): also ??? (missing) ones
+            if not isinstance(node, DictConfig) or part not in list(node.keys()):  # keys(): also ??? (missing) ones
                 where = ".".join(walked)
                 names = list(node.keys()) if isinstance(node, DictConfig) else []
                 close = difflib.get_close_matches(part, [str(n) for n in names], n=3, cutoff=0.6)
