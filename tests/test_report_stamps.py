@@ -18,8 +18,8 @@ REPORTS = Path(__file__).resolve().parents[1] / "reports"
 UNSTAMPED = {
     "capture_latency.md", "convert_speed.md", "detection.md", "detection_sides.md", "detection_speed.md",
     "fusion.md", "gesture_speed.md", "gestures.md", "gestures_per_class.md", "gestures_sota.md",
-    "gestures_teleop.md", "perf.md", "pose3d_ablation.md", "synth_speed.md", "teleop_b8.md",
-    "teleop_closed_loop.md", "teleop_closed_loop/teleop_b8.md", "teleop_closed_loop/teleop_closed_loop.md",
+    "gestures_teleop.md", "perf.md", "pose3d_ablation.md", "synth_speed.md",
+    "teleop_closed_loop/teleop_b8.md", "teleop_closed_loop/teleop_closed_loop.md",
     "teleop_gain_sweep/teleop_b8.md", "teleop_noise_sweep/teleop_b8.md", "teleop_retarget.md", "teleop_speed.md",
     "validate_speed.md", "synth_realism.md", "startup.md", "pretrained/detection.md",
 }
