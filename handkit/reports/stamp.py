@@ -22,19 +22,21 @@ import handkit
 
 #: The report format the current code writes (2: the first stamped reports).
 REPORT_FORMAT = 2
+#: What reports and benchmarks write (pathspecs): changes there do not make the code dirty.
+OUTPUTS = (":(exclude)reports", ":(exclude)benchmarks/results")
 STAMP_RE = re.compile(r"^_Produced by `(?P<command>[^`]*)` with handkit (?P<version>\S+) at commit "
                       r"(?P<commit>\S+); report format (?P<format>\d+)\._$", re.MULTILINE)
 
 
 def code_commit() -> str:
     """The short git commit of the checkout handkit runs from, ``-dirty`` when tracked files outside
-    ``reports/`` (the code, configs, benchmarks) differ from it; ``unknown`` outside a git checkout
+    ``reports/`` and ``benchmarks/results/`` (the code, configs, benchmark scripts) differ from it; ``unknown`` outside a git checkout
     (an installed wheel)."""
     root = Path(handkit.__file__).resolve().parents[1]
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
                               check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)reports"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *OUTPUTS],
                                cwd=root, capture_output=True, text=True, check=True, timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
