@@ -80,9 +80,8 @@ def main() -> None:
                              times, goal))
             print(lines[-1], flush=True)
     lines += ["", ("The capture runs write their run folder (records, annotated PNG, summary) each time and must "
-                   "record at least one hand. The handkit backend runs the shipped ONNX models through ONNX Runtime, "
-                   "but its loaders import torch and timm (about 7 s of its time): a torch-free ONNX path is "
-                   "what would bring it under the goal."), "",
+                   "record at least one hand. The handkit backend runs the shipped ONNX models through ONNX Runtime "
+                   "without importing torch (tests/capture/test_startup.py keeps it so)."), "",
               machine_line(), ""]
     with atomic_output_file(args.out, "bench_startup", force=False) as tmp_out:
         tmp_out.write_text("\n".join([*lines, "", stamp_line(), ""]))

@@ -16,12 +16,12 @@ REPORTS = Path(__file__).resolve().parents[1] / "reports"
 #: Reports produced before the stamp (and by code older than the current report format): to be
 #: regenerated with the current code (issue 28). Nothing may be added here.
 UNSTAMPED = {
-    "capture_latency.md", "convert_speed.md", "detection.md", "detection_sides.md", "detection_speed.md",
+    "capture_latency.md", "detection.md", "detection_sides.md", "detection_speed.md",
     "fusion.md", "gesture_speed.md", "gestures.md", "gestures_per_class.md", "gestures_sota.md",
-    "gestures_teleop.md", "perf.md", "pose3d_ablation.md", "synth_speed.md",
+    "gestures_teleop.md", "perf.md", "pose3d_ablation.md",
     "teleop_closed_loop/teleop_b8.md", "teleop_closed_loop/teleop_closed_loop.md",
-    "teleop_gain_sweep/teleop_b8.md", "teleop_noise_sweep/teleop_b8.md", "teleop_retarget.md", "teleop_speed.md",
-    "validate_speed.md", "synth_realism.md", "startup.md", "pretrained/detection.md",
+    "teleop_gain_sweep/teleop_b8.md", "teleop_noise_sweep/teleop_b8.md",
+    "synth_realism.md", "pretrained/detection.md",
 }
 
 
