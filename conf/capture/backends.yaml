@@ -13,7 +13,7 @@ handkit:              # the project's networks: the shipped pretrained ones (han
   pose: ${handkit_pretrained:pose}          # 3DHandPoseNet checkpoint (.ckpt) or its handkit-export .onnx
   classifier: null         # HandClasNet gesture checkpoint (.ckpt) or its handkit-export .onnx: each hand gets
                            # gesture + gesture_prob (a depth-stream model needs an RGB-D source)
-  score_threshold: 0.3
+  score_threshold: 0.3       # F1-best on the shipped detector's val split (0.847; recall 0.82, precision 0.87): reports/detector_threshold.md
   max_hands: 2
   precision: auto          # fp32 | bf16 (weights cast once) | auto: bf16 where the CPU has AMX / AVX512-BF16
   channels_last: true      # NHWC weights and inputs (handkit.inference; speed and accuracy cost: reports/perf.md)
