@@ -118,7 +118,8 @@ reports: install
 
 # The shipped models (handkit/pretrained/: ONNX + model card + index.json) rebuilt from a fresh clone:
 # the realistic synthetic data (generated on first use), preset=cpu_converge, one core each run
-# (measured here: 88, 74 and 12 minutes of fitting, the pose run on a core shared with other work),
+# (measured here: 88 + 100 minutes for the detector's two segments, 74 for the pose net, 12 for the
+# classifier, on cores shared with other work),
 # export, model cards. A rebuild gives the same metrics within the seed spread, not the same bytes.
 pretrained: install
 	OMP_NUM_THREADS=1 $(BIN)/$(DET_CMD) logger=csv hydra.run.dir=$(PRETRAINED_RUNS)/hand_detector
