@@ -87,7 +87,8 @@ def test_train_resume_eval_report(tmp_path, synth_crops):
     md = (rep / "pose3d_ablation.md").read_text()
     assert "0.893" in md and "0.955" in md and "mean pose" in md
     assert (rep / "pose3d_ablation.png").stat().st_size > 1000
-    assert (rep / "pose3d_ablation.tex").read_text().startswith("\\begin{table}")
+    stamp, table = (rep / "pose3d_ablation.tex").read_text().split("\n", 1)
+    assert stamp.startswith("% _Produced by `") and table.startswith("\\begin{table}")  # the stamp as a comment
     rows = (rep / "pose3d_ablation.csv").read_text().splitlines()
     assert len(rows) == 1 + 3  # header, two runs, mean pose
     assert "ours: AUC 20-50mm (test split)" in rows[0] and "paper A Fig. 9: 3D PCK (FreiHAND" in rows[0]
