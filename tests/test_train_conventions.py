@@ -130,3 +130,22 @@ def test_an_optuna_search_runs_two_trials_and_keeps_the_best(tmp_path, synth_cro
     assert result["best_value"] == pytest.approx(max(trials))
     assert set(result["best_params"]) == {"task.optimizer.lr", "task.loss.lambda_hm", "task.loss.lambda_dir",
                                           "task.loss.lambda_len"}
+
+
+def test_the_optimiser_is_a_key_adam_or_sgd_with_momentum(tmp_path):
+    import torch
+
+    from handkit.tasks.optim import check_optimizer, multistep_optimizer
+
+    base = {"lr": 0.01, "weight_decay": 0.0, "milestones": [2], "gamma": 0.1, "interval": "step"}
+    params = [torch.nn.Parameter(torch.zeros(2))]
+    sgd = multistep_optimizer(params, {**base, "name": "sgd", "momentum": 0.9})["optimizer"]
+    assert isinstance(sgd, torch.optim.SGD) and sgd.defaults["momentum"] == 0.9
+    assert isinstance(multistep_optimizer(params, base)["optimizer"], torch.optim.Adam)  # the default
+    with pytest.raises(ValueError, match="task.optimizer.name must be one of"):
+        check_optimizer({**base, "name": "lamb"})
+    with pytest.raises(ValueError, match="task.optimizer.momentum"):
+        check_optimizer({**base, "name": "sgd", "momentum": 1.5})
+    paper = compose_config("train", ["experiment=cls_handclasnet"], tmp_path)
+    cpu = compose_config("train", ["experiment=cls_handclasnet", "preset=cpu"], tmp_path)
+    assert paper.task.optimizer.name == "sgd" and cpu.task.optimizer.name == "adam"

@@ -9,6 +9,7 @@ data:
 task:
   channels_last: false
   optimizer:
+    name: adam             # the recipe these presets were measured with (task/gesture.yaml: SGD at paper size)
     lr: 3.0e-3
     milestones: [1200]
     interval: step

@@ -11,6 +11,7 @@ task:
   # changes the rounding, so those seeds would no longer reproduce their numbers exactly)
   channels_last: false
   optimizer:
+    name: adam             # the recipe these presets were measured with (task/gesture.yaml: SGD at paper size)
     lr: 3.0e-3
     milestones: [300]
     interval: step

@@ -14,6 +14,7 @@ loss:
     lambda_bio: 1.0
   bio_window: 2            # L_b soft-argmax window half-size, cells
 optimizer:                 # SPEC §7: batch 32, lr 1.25e-4, 140 epochs, x0.1 at 90 and 120
+  name: adam               # CenterNet's own recipe (Adam at 1.25e-4), which paper A follows
   lr: 1.25e-4
   weight_decay: 0.0
   milestones: [90, 120]

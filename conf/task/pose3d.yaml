@@ -10,6 +10,7 @@ loss:
   lambda_dir: 0.1
   use_bone_loss: true
 optimizer:
+  name: adam               # Paper A names no optimiser; Adam at its lr 1e-3 (the usual Adam lr)
   lr: 1.0e-3
   weight_decay: 0.0
   milestones: [30, 60]

@@ -12,7 +12,7 @@ from torch import nn
 
 from handkit.checks import check_loss_weights
 from handkit.inference import InferencePath, map_floating_tensors
-from handkit.tasks.optim import adam_multistep, check_optimizer
+from handkit.tasks.optim import check_optimizer, multistep_optimizer
 
 
 class HandTask(L.LightningModule, abc.ABC):
@@ -22,7 +22,7 @@ class HandTask(L.LightningModule, abc.ABC):
     model: the network (built from the ``model`` group). codec: the target settings the task
     encodes each batch with (:mod:`handkit.codecs`). loss: the loss weights and switches.
     optimizer: ``lr``, ``weight_decay``, ``milestones``, ``gamma``, ``interval``
-    (:func:`handkit.tasks.optim.adam_multistep`). metric: the evaluation protocol. monitor: the
+    (:func:`handkit.tasks.optim.multistep_optimizer`). metric: the evaluation protocol. monitor: the
     metric checkpointing maximises. The YAML (``conf/task/*.yaml``) holds every default.
 
     Subclasses implement :meth:`losses` (the loss terms of a batch) and the evaluation hooks
@@ -140,4 +140,4 @@ class HandTask(L.LightningModule, abc.ABC):
         self.finish_evaluation("test")
 
     def configure_optimizers(self) -> dict[str, Any]:
-        return adam_multistep(self.parameters(), self.optim_args)
+        return multistep_optimizer(self.parameters(), self.optim_args)
