@@ -21,7 +21,6 @@ UNSTAMPED = {
     "gestures_teleop.md", "perf.md", "pose3d_ablation.md",
     "teleop_closed_loop/teleop_b8.md", "teleop_closed_loop/teleop_closed_loop.md",
     "teleop_gain_sweep/teleop_b8.md", "teleop_noise_sweep/teleop_b8.md",
-    "synth_realism.md",
 }
 
 
