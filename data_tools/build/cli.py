@@ -19,7 +19,10 @@ def _backend(args: argparse.Namespace):
     if args.backend == "handkit":  # the models that ship with handkit where no file is given
         from handkit.pretrained import default_path
 
-        detector, pose = args.detector or default_path("detector"), args.pose or default_path("pose")
+        # your own detector alone proposes boxes, sides and scores (add --pose for keypoints); without
+        # one, the shipped detector and pose net propose both
+        detector = args.detector or default_path("detector")
+        pose = args.pose or (None if args.detector else default_path("pose"))
         backend = create_backend("handkit", detector=detector, pose=pose, classifier=args.classifier)
         return backend, f"handkit:{Path(detector).name}"
     backend = create_backend("mediapipe", classifier=args.classifier, static_image_mode=True)
@@ -65,7 +68,8 @@ def add_build_commands(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--detector", help="handkit backend: detection checkpoint or ONNX file (default: the "
                        "detector that ships with handkit, handkit/pretrained/)")
         p.add_argument("--pose", help="handkit backend: 3DHandPoseNet checkpoint or ONNX file (default: the shipped "
-                       "pose model)")
+                       "pose model when --detector is not given either; with --detector alone the proposals are "
+                       "boxes, sides and scores)")
         p.add_argument("--classifier", help="HandClasNet checkpoint or ONNX file (gesture proposals)")
         p.add_argument("--body-pose", choices=("mediapipe",), default=None,
                        help="estimate each frame's upper body (MediaPipe Pose) into the bodies table; proposed "
