@@ -104,9 +104,6 @@ def test_draw_hand_colours_fingers():
 
 @pytest.mark.parametrize("kind", ["crops", "scenes"])
 def test_synth_dataset_validates(tmp_path: Path, kind: str):
-    synth = pytest.importorskip("handkit.data.synth")
-    if not hasattr(synth, "generate_dataset"):
-        pytest.skip("handkit.data.synth.generate_dataset not available yet")
     out = tmp_path / "synth"
     assert main(["synth", "--out", str(out), "--n", "8", "--seed", "0", "--kind", kind, "--size", "64"]) == 0
     assert [str(v) for v in validate_dataset(out)] == []

@@ -289,8 +289,6 @@ def test_report_errors_name_the_file_and_exit_2(tmp_path, capsys):
 @pytest.mark.parametrize("kind", sorted(REPORTS))
 def test_every_builder_accepts_force(kind):
     params = inspect.signature(report_builder(kind)).parameters
-    if kind == "teleop" and "force" not in params:
-        pytest.skip("handkit/reports/teleop.py gets force= from its own owner")
     assert params["force"].default is False
 
 
