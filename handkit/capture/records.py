@@ -63,7 +63,7 @@ import numpy as np
 
 from handkit.hand.joint_geometry import palm_frame
 from handkit.outputs import atomic_output_file, normal_mode
-from handkit.rotations import rotmat_to_quat
+from handkit.rotations import quat_angle, quat_inverse, quat_multiply, rotmat_to_quat
 from handkit.skeleton import INDEX_MCP, LITTLE_MCP, NUM_HAND_JOINTS, WRIST
 
 if TYPE_CHECKING:
@@ -238,7 +238,7 @@ def checked_quat(quat: np.ndarray, kp3d: np.ndarray, side: str, where: str) -> n
     spread = float(np.linalg.norm(np.cross(a, b)))  # |a||b| sin: the palm triangle's spread
     if np.isfinite(kp3d).all() and spread > PALM_DEFINED_SIN * float(np.linalg.norm(a) * np.linalg.norm(b)):
         palm = rotmat_to_quat(palm_frame(kp3d, side))
-        off = float(np.degrees(2.0 * np.arccos(min(1.0, abs(float(np.dot(palm, quat)))))))
+        off = float(np.degrees(quat_angle(quat_multiply(quat_inverse(palm), quat))))
         if off > QUAT_PALM_TOL_DEG:
             raise ValueError(f"{where}: field 'quat' is {off:.0f} deg from the palm frame of the record's own joints "
                              f"(more than {QUAT_PALM_TOL_DEG:g}): quat and kp3d_rel / wrist disagree")

@@ -50,24 +50,8 @@ def launched_rank() -> int:
     return max(ranks)
 
 
-def app_help(config_name: str, args: list[str]) -> str:
-    """``conf/hydra/help/<app>``'s template filled with the config composed from the ``key=value``
-    overrides in ``args`` (unresolved, without its ``hydra`` part), as Hydra's ``--help`` prints it."""
-    register_resolvers()
-    GlobalHydra.instance().clear()
-    try:
-        with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-            cfg = compose(config_name=config_name, overrides=[a for a in args if not a.startswith("-")],
-                          return_hydra_config=True)
-    finally:
-        GlobalHydra.instance().clear()
-    template = str(cfg.hydra.help.template)
-    with open_dict(cfg):
-        del cfg["hydra"]
-    return string.Template(template).safe_substitute(CONFIG=OmegaConf.to_yaml(cfg))
-
-
 def _compose(config_name: str, overrides: list[str]) -> DictConfig:
+    """``conf/<config_name>.yaml`` with ``overrides``, its ``hydra`` part included (outside a Hydra app)."""
     register_resolvers()
     GlobalHydra.instance().clear()
     try:
@@ -75,6 +59,16 @@ def _compose(config_name: str, overrides: list[str]) -> DictConfig:
             return compose(config_name=config_name, overrides=overrides, return_hydra_config=True)
     finally:
         GlobalHydra.instance().clear()
+
+
+def app_help(config_name: str, args: list[str]) -> str:
+    """``conf/hydra/help/<app>``'s template filled with the config composed from the ``key=value``
+    overrides in ``args`` (unresolved, without its ``hydra`` part), as Hydra's ``--help`` prints it."""
+    cfg = _compose(config_name, [a for a in args if not a.startswith("-")])
+    template = str(cfg.hydra.help.template)
+    with open_dict(cfg):
+        del cfg["hydra"]
+    return string.Template(template).safe_substitute(CONFIG=OmegaConf.to_yaml(cfg))
 
 
 def unknown_setting(config_name: str, args: list[str]) -> str | None:
@@ -140,10 +134,13 @@ def hydra_app(config_name: str) -> Callable[[Callable[[Any], Any]], Callable[[],
 
 def preflight_train(cfg: DictConfig) -> None:
     """What ``handkit-train`` checks before it builds anything: the dataset (``data.root`` holds one, or
-    ``data.synth`` will generate it), the checkpoints named by ``ckpt_path`` / ``init_from``, and the
-    packages of the chosen loggers. UsageError naming the setting."""
+    ``data.synth`` will generate it), the checkpoints named by ``ckpt_path`` / ``init_from`` (one of
+    the two), and the packages of the chosen loggers. UsageError naming the setting."""
     from handkit.data.roots import check_dataset_root
 
+    if cfg.get("init_from") and cfg.get("ckpt_path"):
+        raise UsageError(f"init_from={cfg.init_from} and ckpt_path={cfg.ckpt_path}: give one (ckpt_path resumes "
+                         "the whole run; init_from starts a new run from a checkpoint's network weights)")
     try:
         check_dataset_root(cfg.data.root, cfg.data.get("synth"))
     except (FileNotFoundError, FileExistsError) as e:

@@ -39,7 +39,7 @@ class StepProgressBar(RichProgressBar):
     """Rich progress bar whose training bar reads ``Steps 300/800`` (optimizer steps of ``max_steps``,
     across epoch boundaries) on a step-limited run, instead of Lightning's ``Epoch 3/-2``; the
     epoch bar of :class:`RichProgressBar` otherwise. Outside a terminal (nohup, SLURM, a pipe), where
-    Rich would print only at the end, it logs a :func:`progress_line` every ``log_every_n`` percent of
+    Rich would print only at the end, it logs a :func:`progress_line` every ``log_every_percent`` percent of
     the run's steps instead (and one per epoch on an epoch-limited run)."""
 
     description = "Steps"

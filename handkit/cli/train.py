@@ -83,9 +83,6 @@ def train(cfg: DictConfig) -> dict:
         (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     setup_run(cfg)
     datamodule, task = build(cfg)
-    if cfg.get("init_from") and cfg.get("ckpt_path"):
-        raise ValueError(f"init_from={cfg.init_from} and ckpt_path={cfg.ckpt_path}: give one (ckpt_path resumes "
-                         "the whole run; init_from starts a new run from a checkpoint's network weights)")
     if cfg.get("init_from"):
         init_from_checkpoint(task.model, cfg.init_from)
         log.info("network weights from %s (init_from: optimiser, schedule and step start afresh)", cfg.init_from)

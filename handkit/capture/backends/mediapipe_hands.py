@@ -217,12 +217,9 @@ class MediaPipeHands:
         if self.classifier is not None:
             self.classifier.check_frame(frame)  # at the first frame, hands or not
         h, w = frame.rgb.shape[:2]
-        if self._started:
+        with contextlib.nullcontext() if self._started else quiet_startup():
             result = self._hands.process(np.ascontiguousarray(frame.rgb))
-        else:
-            with quiet_startup():
-                result = self._hands.process(np.ascontiguousarray(frame.rgb))
-            self._started = True
+        self._started = True
         landmarks = result.multi_hand_landmarks or []
         handedness = result.multi_handedness or []
         world = result.multi_hand_world_landmarks or []
